@@ -1,4 +1,11 @@
 //! pickcell: the controller of a robotic bin-picking cell for tiny cubic
 //! workpieces. The binary (`src/main.rs`) is a thin CLI over these modules.
 
+pub mod cell;
 pub mod cli;
+pub mod config;
+pub mod console;
+pub mod plan;
+pub mod replay;
+pub mod service;
+pub mod vision;

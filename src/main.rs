@@ -11,14 +11,35 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Check a cell configuration file and print the effective configuration.
+    Config(cli::config::Args),
+    /// Tools for the technicians' maintenance console (PIN hashing).
+    Console(cli::console::Args),
     /// Encode and decode DOBOT Magician protocol frames (technician's tool).
     Dobot(cli::dobot::Args),
+    /// Diagnostics of the systemd integration (readiness, watchdog, stop).
+    Service(cli::service::Args),
+    /// Re-run the cell's decisions from an event log and report divergence.
+    Replay(cli::replay::Args),
+    /// Find the workpieces' top faces in a left image (instance segmentation).
+    Segment(cli::segment::Args),
+    /// Measure a pipeline stage's speed and quality.
+    Bench(cli::bench::Args),
+    /// The digital twin of the cell: render scenes, make training data.
+    Twin(cli::twin::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Config(args) => cli::config::run(args),
+        Command::Console(args) => cli::console::run(args),
         Command::Dobot(args) => cli::dobot::run(args),
+        Command::Service(args) => cli::service::run(args),
+        Command::Replay(args) => cli::replay::run(args),
+        Command::Segment(args) => cli::segment::run(args),
+        Command::Bench(args) => cli::bench::run(args),
+        Command::Twin(args) => cli::twin::run(args),
     };
     match result {
         Ok(code) => code,

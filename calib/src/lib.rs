@@ -182,6 +182,44 @@ pub struct StereoRig {
 }
 
 impl StereoRig {
+    /// The reference rig: two 1280 x 1024 cameras with 12 mm lenses (f = 2500
+    /// px at 4.8 um pixels), baseline 160 mm along the cell x axis, 300 mm
+    /// above `target` (a cell-frame point on the stage at the bin centre),
+    /// each turned towards it. Image x runs along cell +x, image y along
+    /// cell -y. The stage lies at `target.z`.
+    pub fn default_rig(target: Point3<f64>) -> StereoRig {
+        const HEIGHT_MM: f64 = 300.0;
+        const BASELINE_MM: f64 = 160.0;
+        let camera = |fx: f64, cx: f64, cy: f64, k1: f64, p1: f64| Camera {
+            width: 1280,
+            height: 1024,
+            intrinsics: Intrinsics { fx, fy: fx, cx, cy },
+            distortion: Distortion { k1, k2: 0.12, p1, p2: -0.0003, k3: 0.0 },
+        };
+        // Looking straight down: camera z = -cell z, x = cell x, y = -cell y.
+        let down = Rotation3::from_matrix_unchecked(Matrix3::new(
+            1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0,
+        ));
+        let toe_in = (BASELINE_MM / 2.0 / HEIGHT_MM).atan();
+        let pose = |side: f64| {
+            let centre = target + Vector3::new(side * BASELINE_MM / 2.0, 0.0, HEIGHT_MM);
+            // A turn about the camera's own y axis points it at the target.
+            let turn = Rotation3::from_axis_angle(&Vector3::y_axis(), -side * toe_in);
+            Isometry3::from_parts(
+                Translation3::from(centre.coords),
+                UnitQuaternion::from_rotation_matrix(&(down * turn)),
+            )
+        };
+        let (cell_from_left, cell_from_right) = (pose(-1.0), pose(1.0));
+        StereoRig {
+            left: camera(2500.0, 639.5, 511.5, -0.08, 0.0005),
+            right: camera(2504.0, 642.0, 509.0, -0.075, 0.0003),
+            right_from_left: cell_from_right.inverse() * cell_from_left,
+            cell_from_left,
+            stage_z_mm: target.z,
+        }
+    }
+
     /// Baseline length in mm.
     pub fn baseline_mm(&self) -> f64 {
         self.right_from_left.translation.vector.norm()
@@ -278,6 +316,20 @@ mod tests {
         assert_eq!(back.left, rig.left);
         assert!((back.right_from_left.translation.vector - rig.right_from_left.translation.vector).norm() < 1e-9);
         assert!(back.cell_from_left.rotation.angle_to(&rig.cell_from_left.rotation) < 1e-9);
+    }
+
+    #[test]
+    fn the_default_rig_looks_at_its_target_from_both_cameras() {
+        let target = Point3::new(200.0, 50.0, -60.0);
+        let rig = StereoRig::default_rig(target);
+        assert!((rig.baseline_mm() - 160.0).abs() < 1e-9);
+        let (l, r) = rig.project_cell(&target).unwrap();
+        assert!((l - Point2::new(639.5, 511.5)).norm() < 1e-6, "{l}");
+        assert!((r - Point2::new(642.0, 509.0)).norm() < 1e-6, "{r}");
+        // Cell +x is image right, cell +y is image up.
+        let (lx, _) = rig.project_cell(&(target + Vector3::new(10.0, 0.0, 0.0))).unwrap();
+        let (ly, _) = rig.project_cell(&(target + Vector3::new(0.0, 10.0, 0.0))).unwrap();
+        assert!(lx.x > l.x + 50.0 && ly.y < l.y - 50.0);
     }
 
     #[test]

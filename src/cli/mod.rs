@@ -1,4 +1,12 @@
 //! Subcommands of the `pickcell` binary. Each module owns its clap `Args`
 //! and a `run` function; `main.rs` only dispatches.
 
+pub mod config;
+pub mod console;
 pub mod dobot;
+pub mod replay;
+pub mod segment;
+pub mod service;
+pub mod twin;
+pub mod twin_render;
+pub mod bench;

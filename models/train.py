@@ -1,0 +1,126 @@
+"""Train PickNet on a COCO dataset from `pickcell twin dataset`, on the CPU,
+with fixed seeds, and export the result to ONNX.
+
+  $PYTHON models/train.py --data DIR --out models/segment.onnx
+"""
+
+import argparse
+import math
+import os
+import random
+import time
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import data
+from export import INPUT_H, INPUT_W, export
+from net import PickNet
+
+CROP = 128  # square training crops (the net is fully convolutional)
+
+
+def load(directory):
+    images, faces, cores = [], [], []
+    for _path, gray, anns in data.load_coco(directory):
+        images.append(data.to_input(gray, INPUT_H, INPUT_W))
+        f, c = data.targets([m for m, _ in anns], INPUT_H // 2, INPUT_W // 2)
+        faces.append(f)
+        cores.append(c)
+    if not images:
+        raise SystemExit(f"no images in {directory}")
+    return np.stack(images), np.stack(faces), np.stack(cores)
+
+
+def batch(rng, images, faces, cores, n):
+    """Random crops with scale, flips, 90-degree turns, lighting and noise."""
+    xs = np.empty((n, 1, CROP, CROP), np.float32)
+    ts = np.empty((n, 2, CROP // 2, CROP // 2), np.float32)
+    for b in range(n):
+        i = rng.integers(len(images))
+        # Scale jitter of +-12 % stands for layer height and lens spread.
+        s = math.exp(rng.uniform(-0.12, 0.12))
+        c = int(CROP / s) // 2 * 2
+        y = rng.integers(0, images.shape[1] - c + 1) // 2 * 2
+        x = rng.integers(0, images.shape[2] - c + 1) // 2 * 2
+        img = cv2.resize(images[i, y:y + c, x:x + c], (CROP, CROP),
+                         interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
+        tgt = np.stack([
+            cv2.resize(t[i, y // 2:(y + c) // 2, x // 2:(x + c) // 2], (CROP // 2, CROP // 2),
+                       interpolation=cv2.INTER_NEAREST) for t in (faces, cores)])
+        k = int(rng.integers(4))
+        img, tgt = np.rot90(img, k), np.rot90(tgt, k, (1, 2))
+        if rng.random() < 0.5:
+            img, tgt = img[:, ::-1], tgt[:, :, ::-1]
+        # Lighting: gain, offset, gamma, a linear gradient, blur, noise.
+        gamma = math.exp(rng.uniform(-0.3, 0.3))
+        ramp = np.linspace(-1, 1, CROP, dtype=np.float32)
+        img = (img ** gamma * rng.uniform(0.6, 1.4) + rng.uniform(-0.15, 0.15)
+               + rng.uniform(-0.1, 0.1) * ramp[:, None] + rng.uniform(-0.1, 0.1) * ramp[None, :])
+        if rng.random() < 0.3:
+            img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.4, 1.0))
+        img = img + rng.normal(0, rng.uniform(0.0, 0.03), img.shape)
+        # Quantise to 8 bits as the camera does.
+        xs[b, 0] = np.round(np.clip(img, 0, 1) * 255) / 255
+        ts[b] = tgt
+    return torch.from_numpy(xs), torch.from_numpy(ts)
+
+
+def loss_fn(logits, target):
+    bce = F.binary_cross_entropy_with_logits(logits, target)
+    p = torch.sigmoid(logits)
+    inter = (p * target).sum((0, 2, 3))
+    dice = 1 - (2 * inter + 1) / (p.sum((0, 2, 3)) + target.sum((0, 2, 3)) + 1)
+    return bce + dice.mean()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--data", required=True, help="COCO dataset directory")
+    ap.add_argument("--out", required=True, help="ONNX file to write")
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1 is fastest on a busy machine)")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+
+    t0 = time.time()
+    images, faces, cores = load(args.data)
+    print(f"loaded {len(images)} images in {time.time() - t0:.0f} s", flush=True)
+
+    model = PickNet()
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    warm = max(1, args.steps // 20)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: min(1.0, (k + 1) / warm) * 0.5 * (
+        1 + math.cos(math.pi * min(k, args.steps) / args.steps)))
+    t0 = time.time()
+    step, running = 0, 0.0
+    for step in range(1, args.steps + 1):
+        x, t = batch(rng, images, faces, cores, args.batch)
+        loss = loss_fn(model(x), t)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        running += loss.item()
+        if step % 100 == 0:
+            print(f"step {step} loss {running / 100:.4f} {time.time() - t0:.0f} s", flush=True)
+            running = 0.0
+    ckpt = os.path.splitext(args.out)[0] + ".pt"
+    torch.save(model.state_dict(), ckpt)
+    export(model, args.out)
+    print(f"wrote {args.out} and {ckpt} after {step} steps, {time.time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+//! `pickcell bench`: measure speed and accuracy of a pipeline stage on
+//! recorded or rendered data. Each stage's benchmark lives with its CLI.
+
+use std::process::ExitCode;
+
+/// Measure a pipeline stage (speed and quality).
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub stage: Stage,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Stage {
+    /// Segmentation: tract speed on one core, and quality on a twin dataset.
+    Segment(super::segment::BenchArgs),
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    match args.stage {
+        Stage::Segment(a) => super::segment::bench(a),
+    }
+}

@@ -1,0 +1,91 @@
+//! `pickcell twin render` and `pickcell twin dataset`: the twin's cameras
+//! from the command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use calib::StereoRig;
+use nalgebra::{Isometry3, Point3, Vector3};
+use twin::render::output::{render_pair, write_pair};
+use twin::render::{ArmOccluder, RenderConfig, Renderer};
+use twin::world::World;
+
+/// Render a scene as the stereo rig sees it, with its ground truth.
+#[derive(clap::Args, Debug)]
+pub struct RenderArgs {
+    /// Scene file (TOML), e.g. config/scenes/ref-10mm.toml.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Directory for left.png, right.png, calib.toml, truth.json, masks.png
+    /// and depth.pfm (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Calibration to render with (calib.toml); default: the reference rig
+    /// 300 mm above the bin centre.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    /// Lights, surfaces and sensor (TOML with the keys of RenderConfig).
+    #[arg(long)]
+    pub render_config: Option<PathBuf>,
+    /// Put the arm's tool tip at X,Y,Z (cell x, y; z above the stage, mm),
+    /// so that the arm blocks part of the view.
+    #[arg(long, value_parser = parse_point, value_name = "X,Y,Z")]
+    pub arm: Option<Point3<f64>>,
+}
+
+fn parse_point(text: &str) -> Result<Point3<f64>, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y, z] => Ok(Point3::new(x, y, z)),
+        _ => Err(format!("expected X,Y,Z, got {} numbers", v.len())),
+    }
+}
+
+/// The reference rig looking at the bin of `world`, or the given calibration.
+pub fn rig_for(world: &World, calib: Option<&Path>) -> anyhow::Result<StereoRig> {
+    match calib {
+        Some(path) => Ok(StereoRig::load(path)?),
+        None => {
+            let [x, y] = world.bin.centre_mm;
+            Ok(StereoRig::default_rig(Point3::new(x, y, world.stage_z_mm)))
+        }
+    }
+}
+
+pub fn load_render_config(path: Option<&Path>) -> anyhow::Result<RenderConfig> {
+    let Some(path) = path else {
+        return Ok(RenderConfig::default());
+    };
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}", path.display()))
+}
+
+pub fn run_render(args: RenderArgs) -> anyhow::Result<ExitCode> {
+    let world = twin::scene::load(&args.scene)?;
+    let rig = rig_for(&world, args.calib.as_deref())?;
+    let config = load_render_config(args.render_config.as_deref())?;
+    let started = Instant::now();
+    let renderer = Renderer::new(rig, config);
+    let rays = started.elapsed();
+    let arm = args.arm.map(|p| ArmOccluder { tool: Isometry3::new(p.coords, Vector3::zeros()) });
+    let started = Instant::now();
+    let pair = render_pair(&renderer, &world, arm.as_ref(), args.seed);
+    let rendered = started.elapsed();
+    write_pair(&args.out, &renderer, &world, &pair)?;
+    println!(
+        "rendered {} cubes into {} (pixel rays {:.0} ms, pair with truth {:.0} ms)",
+        world.cubes.len(),
+        args.out.display(),
+        rays.as_secs_f64() * 1e3,
+        rendered.as_secs_f64() * 1e3
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,206 @@
+//! Range and consistency checks that run after parsing.
+
+use std::fmt::Display;
+use std::path::Path;
+
+use super::{Config, Disparity, EndEffector};
+
+/// The first value that failed a check, by dotted key path.
+#[derive(Debug)]
+pub struct Invalid {
+    pub key: String,
+    pub message: String,
+}
+
+fn invalid(key: &str, message: String) -> Invalid {
+    Invalid {
+        key: key.to_owned(),
+        message,
+    }
+}
+
+fn range<T: PartialOrd + Display>(key: &str, value: T, min: T, max: T) -> Result<(), Invalid> {
+    // Written so that a NaN fails too.
+    if min <= value && value <= max {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!("must be between {min} and {max}, got {value}"),
+        ))
+    }
+}
+
+fn not_empty(key: &str, path: &Path) -> Result<(), Invalid> {
+    if path.as_os_str().is_empty() {
+        Err(invalid(key, "must not be empty".to_owned()))
+    } else {
+        Ok(())
+    }
+}
+
+/// The Magician's reach around its base axis (dobot-protocol.md §5).
+const REACH_MM: (f64, f64) = (85.0, 320.0);
+/// The Magician's z range.
+const Z_MM: (f64, f64) = (-170.0, 175.0);
+
+pub fn check(c: &Config) -> Result<(), Invalid> {
+    not_empty("arm.serial", &c.arm.serial)?;
+    let t = &c.arm.timeouts;
+    range("arm.timeouts.read_ms", t.read_ms, 1, 60_000)?;
+    range("arm.timeouts.read_retries", t.read_retries, 0, 10)?;
+    range("arm.timeouts.write_ms", t.write_ms, 1, 60_000)?;
+    range("arm.timeouts.home_ms", t.home_ms, 1_000, 120_000)?;
+    range(
+        "arm.timeouts.motion_margin_ms",
+        t.motion_margin_ms,
+        0,
+        60_000,
+    )?;
+    range("arm.timeouts.poll_ms", t.poll_ms, 10, 5_000)?;
+    range("arm.timeouts.reconnect_ms", t.reconnect_ms, 10, 60_000)?;
+
+    let cam = &c.cameras;
+    not_empty("cameras.left", &cam.left)?;
+    not_empty("cameras.right", &cam.right)?;
+    range("cameras.width", cam.width, 16, 8_192)?;
+    range("cameras.height", cam.height, 16, 8_192)?;
+    // A Bayer mosaic (and YUYV's pixel pairs) needs even sizes.
+    for (key, size) in [("cameras.width", cam.width), ("cameras.height", cam.height)] {
+        if size % 2 != 0 {
+            return Err(invalid(key, format!("must be even, got {size}")));
+        }
+    }
+    range(
+        "cameras.pairing_tolerance_us",
+        cam.pairing_tolerance_us,
+        1,
+        1_000_000,
+    )?;
+
+    not_empty("calibration.file", &c.calibration.file)?;
+
+    let w = &c.workpiece;
+    range("workpiece.edge_mm", w.edge_mm, 1.0, 50.0)?;
+    range(
+        "workpiece.edge_tolerance_mm",
+        w.edge_tolerance_mm,
+        0.0,
+        w.edge_mm / 2.0,
+    )?;
+    range(
+        "workpiece.position_tolerance_mm",
+        w.position_tolerance_mm,
+        0.1,
+        w.edge_mm,
+    )?;
+    range("workpiece.stage_z_mm", w.stage_z_mm, Z_MM.0, Z_MM.1)?;
+
+    let g = &c.gripper;
+    range("gripper.jaw_width_mm", g.jaw_width_mm, 0.5, 50.0)?;
+    range("gripper.jaw_depth_mm", g.jaw_depth_mm, 0.5, 50.0)?;
+    range("gripper.jaw_height_mm", g.jaw_height_mm, 0.5, 100.0)?;
+    range("gripper.opening_mm", g.opening_mm, 1.0, 100.0)?;
+    range("gripper.max_angle_deg", g.max_angle_deg, 0.0, 180.0)?;
+    if c.arm.end_effector == EndEffector::Gripper && g.opening_mm <= w.edge_mm {
+        return Err(invalid(
+            "gripper.opening_mm",
+            format!(
+                "must exceed workpiece.edge_mm ({}) for the jaws to close around it, got {}",
+                w.edge_mm, g.opening_mm
+            ),
+        ));
+    }
+
+    let s = &c.suction;
+    range("suction.cup_diameter_mm", s.cup_diameter_mm, 0.5, 50.0)?;
+    range("suction.clearance_mm", s.clearance_mm, 0.0, 20.0)?;
+    range("suction.max_tilt_deg", s.max_tilt_deg, 0.0, 60.0)?;
+    if c.arm.end_effector == EndEffector::Suction && s.cup_diameter_mm > w.edge_mm {
+        return Err(invalid(
+            "suction.cup_diameter_mm",
+            format!(
+                "must not exceed workpiece.edge_mm ({}) for the cup to seal on a top face, got {}",
+                w.edge_mm, s.cup_diameter_mm
+            ),
+        ));
+    }
+
+    let v = &c.speeds;
+    range("speeds.velocity_ratio", v.velocity_ratio, 1.0, 100.0)?;
+    range(
+        "speeds.acceleration_ratio",
+        v.acceleration_ratio,
+        1.0,
+        100.0,
+    )?;
+    range("speeds.jump_height_mm", v.jump_height_mm, 0.0, 100.0)?;
+    range("speeds.jump_z_limit_mm", v.jump_z_limit_mm, Z_MM.0, Z_MM.1)?;
+
+    let b = &c.budgets;
+    let stages = [
+        ("budgets.capture_ms", b.capture_ms),
+        ("budgets.rectify_ms", b.rectify_ms),
+        ("budgets.stereo_ms", b.stereo_ms),
+        ("budgets.segment_ms", b.segment_ms),
+        ("budgets.fuse_ms", b.fuse_ms),
+        ("budgets.plan_ms", b.plan_ms),
+    ];
+    for (key, ms) in stages {
+        range(key, ms, 1, 60_000)?;
+    }
+    let sum: u32 = stages.iter().map(|(_, ms)| ms).sum();
+    range("budgets.cycle_ms", b.cycle_ms, sum, 600_000)?;
+
+    let st = &c.stereo;
+    if let Disparity::Band { min, max } = st.disparity {
+        if min >= max || max - min > 512 {
+            return Err(invalid(
+                "stereo.disparity",
+                format!("must be \"auto\" or [min, max] with min < max and max - min <= 512, got [{min}, {max}]"),
+            ));
+        }
+    }
+    range("stereo.p1", st.p1, 1, 1_000)?;
+    range("stereo.p2", st.p2, st.p1.saturating_add(1), 4_000)?;
+    range("stereo.uniqueness", st.uniqueness, 0, 100)?;
+
+    range("fusion.bin_width_mm", c.fusion.bin_width_mm, 0.05, 5.0)?;
+    range(
+        "fusion.min_valid_pixels",
+        c.fusion.min_valid_pixels,
+        1,
+        1_000_000,
+    )?;
+
+    not_empty("console.tty", &c.console.tty)?;
+    range("console.baud", c.console.baud, 1_200, 4_000_000)?;
+    crate::console::auth::check_hash(&c.console.pin_hash)
+        .map_err(|err| invalid("console.pin_hash", err.to_string()))?;
+
+    not_empty("service.state_dir", &c.service.state_dir)?;
+
+    let p = &c.place;
+    let radius = p.x_mm.hypot(p.y_mm);
+    if !(REACH_MM.0..=REACH_MM.1).contains(&radius) {
+        return Err(invalid(
+            "place",
+            format!(
+                "({}, {}) is {radius:.1} mm from the arm's axis; the arm reaches {} to {} mm",
+                p.x_mm, p.y_mm, REACH_MM.0, REACH_MM.1
+            ),
+        ));
+    }
+    range("place.z_mm", p.z_mm, Z_MM.0, Z_MM.1)?;
+    range("place.r_deg", p.r_deg, -90.0, 90.0)?;
+
+    // iceoryx2 service names are 1 to 255 bytes.
+    let len = c.ipc.service.len();
+    if !(1..=255).contains(&len) {
+        return Err(invalid(
+            "ipc.service",
+            format!("must be 1 to 255 bytes long, got {len} bytes"),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,3 @@
+//! The technicians' maintenance console on a serial TTY.
+
+pub mod auth;

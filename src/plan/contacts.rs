@@ -1,0 +1,543 @@
+//! Contact estimation (method.md A.7): would the tool touch another
+//! workpiece while taking this one?
+//!
+//! All geometry is in the cell frame (mm, z up), angles counter-clockwise
+//! seen from above.
+//!
+//! Gripper model. Two jaws, each a box `jaw_depth_mm` thick along the closing
+//! axis, `jaw_width_mm` wide across it and `jaw_height_mm` tall, open to an
+//! inner gap of `opening_mm`. The jaws descend open, centred on the target,
+//! at their current orientation until their tips are `grasp_depth_mm` below
+//! the top face; then they turn, clockwise or counter-clockwise, to the
+//! nearest orientation that faces a pair of the cube's faces; then they
+//! close. The turn sweeps the jaws through an arc (the reference's range of
+//! angle Theta), so each direction touches different neighbours. Because
+//! the jaws turn around the target at grasp depth, `opening_mm` must clear
+//! the target's diagonal; [`GripperParams::check`] enforces that.
+//!
+//! Suction model. A cup of `cup_diameter_mm` comes straight down onto the
+//! centre of the top face; it touches any other workpiece that reaches
+//! within `clearance_mm` of the cup's cylinder, laterally or from above.
+
+use std::fmt;
+
+/// Gripper geometry and current jaw orientation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GripperParams {
+    pub jaw_width_mm: f32,
+    pub jaw_depth_mm: f32,
+    pub jaw_height_mm: f32,
+    /// Inner distance between the open jaws.
+    pub opening_mm: f32,
+    /// How far below the top face the jaw tips go.
+    pub grasp_depth_mm: f32,
+    /// Safety margin added around the jaws.
+    pub clearance_mm: f32,
+    /// Current orientation of the closing axis in the cell frame, degrees.
+    pub jaw_angle_deg: f32,
+    /// Largest face tilt the jaws can still grasp, degrees.
+    pub max_tilt_deg: f32,
+    /// The turn is checked every this many degrees (the jaws are grown to
+    /// cover the arc between two checks).
+    pub sweep_step_deg: f32,
+}
+
+impl Default for GripperParams {
+    fn default() -> Self {
+        // DOBOT Magician gripper kit: jaws open to about 27 mm.
+        Self {
+            jaw_width_mm: 8.0,
+            jaw_depth_mm: 3.0,
+            jaw_height_mm: 18.0,
+            opening_mm: 18.0,
+            grasp_depth_mm: 3.0,
+            clearance_mm: 0.5,
+            jaw_angle_deg: 0.0,
+            max_tilt_deg: 15.0,
+            sweep_step_deg: 1.0,
+        }
+    }
+}
+
+impl GripperParams {
+    /// The open jaws must clear the target cube's diagonal while turning,
+    /// and the grasp must go below the top face but not below the cube.
+    pub fn check(&self, edge_mm: f32) -> Result<(), ContactError> {
+        let need = edge_mm * std::f32::consts::SQRT_2 + 2.0 * self.clearance_mm;
+        if !(self.opening_mm > need) {
+            return Err(ContactError::OpeningTooSmall {
+                opening_mm: self.opening_mm,
+                edge_mm,
+                need_mm: need,
+            });
+        }
+        let positive = [
+            ("jaw_width_mm", self.jaw_width_mm),
+            ("jaw_depth_mm", self.jaw_depth_mm),
+            ("jaw_height_mm", self.jaw_height_mm),
+            ("sweep_step_deg", self.sweep_step_deg),
+        ];
+        if let Some((name, value)) = positive.into_iter().find(|(_, v)| !(*v > 0.0)) {
+            return Err(ContactError::Param { name, value });
+        }
+        if !(self.grasp_depth_mm > 0.0 && self.grasp_depth_mm < edge_mm) {
+            return Err(ContactError::Param {
+                name: "grasp_depth_mm",
+                value: self.grasp_depth_mm,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Suction cup geometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SuctionParams {
+    pub cup_diameter_mm: f32,
+    pub clearance_mm: f32,
+    /// Largest face tilt the cup still seals on, degrees.
+    pub max_tilt_deg: f32,
+}
+
+impl Default for SuctionParams {
+    fn default() -> Self {
+        Self {
+            cup_diameter_mm: 4.0,
+            clearance_mm: 0.5,
+            max_tilt_deg: 20.0,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ContactError {
+    #[error(
+        "gripper opening_mm = {opening_mm} cannot turn around a {edge_mm} mm cube (needs more than {need_mm:.1} mm: diagonal plus clearance)"
+    )]
+    OpeningTooSmall {
+        opening_mm: f32,
+        edge_mm: f32,
+        need_mm: f32,
+    },
+    #[error("tool parameter {name} = {value} is out of range")]
+    Param { name: &'static str, value: f32 },
+}
+
+/// Ground-plan shape of a workpiece.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Footprint {
+    /// A square of edge `edge` turned by `angle_deg`.
+    Square { edge: f32, angle_deg: f32 },
+    /// A disc, for a workpiece whose orientation is unknown: its
+    /// circumscribed circle.
+    Disc { radius: f32 },
+}
+
+/// Another workpiece as an obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    pub id: u32,
+    pub centre: [f32; 2],
+    pub footprint: Footprint,
+    /// Vertical extent `[bottom, top]`, mm above the stage. An obstacle of
+    /// unknown height is `[-inf, inf]`.
+    pub z: [f32; 2],
+}
+
+/// The target to take.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    pub centre: [f32; 2],
+    /// Top-face height.
+    pub z_mm: f32,
+    /// Face angle in the cell frame, degrees (any representative mod 90).
+    pub angle_deg: f32,
+}
+
+/// Up to this many touched workpieces are named; more are counted.
+pub const MAX_NAMED: usize = 16;
+
+/// The workpieces one way of taking a target would touch.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Touched {
+    ids: heapless::Vec<u32, MAX_NAMED>,
+    unnamed: usize,
+}
+
+impl Touched {
+    pub(crate) fn add(&mut self, id: u32) {
+        if self.ids.push(id).is_err() {
+            self.unnamed += 1;
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    pub fn ids(&self) -> &[u32] {
+        &self.ids
+    }
+}
+
+impl fmt::Display for Touched {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, id) in self.ids.iter().enumerate() {
+            write!(f, "{}{id}", if i == 0 { "" } else { "," })?;
+        }
+        if self.unnamed > 0 {
+            write!(f, ",+{}", self.unnamed)?;
+        }
+        Ok(())
+    }
+}
+
+/// The contacts of one target, in the reference notation: `no` (free),
+/// `c:3` (turning clockwise would touch 3), `cc:5` (counter-clockwise would
+/// touch 5), `c:4 or cc:0` (both ways touch: not picked now). Several
+/// workpieces are comma separated (`c:2,7`). The suction cup does not turn:
+/// `s:3` means the cup would touch 3.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Contacts {
+    Gripper { cw: Touched, ccw: Touched },
+    Suction { touched: Touched },
+}
+
+impl Contacts {
+    /// How many ways of taking the target touch nothing (0, 1 or 2).
+    pub fn free_ways(&self) -> u8 {
+        match self {
+            Contacts::Gripper { cw, ccw } => u8::from(cw.is_empty()) + u8::from(ccw.is_empty()),
+            Contacts::Suction { touched } => u8::from(touched.is_empty()),
+        }
+    }
+}
+
+impl fmt::Display for Contacts {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Contacts::Gripper { cw, ccw } => match (cw.is_empty(), ccw.is_empty()) {
+                (true, true) => f.write_str("no"),
+                (false, true) => write!(f, "c:{cw}"),
+                (true, false) => write!(f, "cc:{ccw}"),
+                (false, false) => write!(f, "c:{cw} or cc:{ccw}"),
+            },
+            Contacts::Suction { touched } if touched.is_empty() => f.write_str("no"),
+            Contacts::Suction { touched } => write!(f, "s:{touched}"),
+        }
+    }
+}
+
+/// Which way the jaws turn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Turn {
+    Clockwise,
+    CounterClockwise,
+}
+
+/// The two turns from `from_deg` to the nearest orientation facing a pair of
+/// faces of a cube at `face_deg`: `(clockwise, counter-clockwise)` amounts in
+/// degrees, each in [0, 90); they sum to 90 unless both are 0.
+pub fn turns(from_deg: f32, face_deg: f32) -> (f32, f32) {
+    let cw = crate::vision::angle::fold90(from_deg - face_deg);
+    let ccw = crate::vision::angle::fold90(face_deg - from_deg);
+    (cw, ccw)
+}
+
+/// An oriented rectangle: centre, half extents along its own axes, angle.
+#[derive(Debug, Clone, Copy)]
+struct Rect {
+    centre: [f32; 2],
+    half: [f32; 2],
+    angle: f32,
+}
+
+impl Rect {
+    fn axes(&self) -> [[f32; 2]; 2] {
+        let (s, c) = self.angle.sin_cos();
+        [[c, s], [-s, c]]
+    }
+
+    /// Half the extent of the rectangle projected on unit vector `axis`.
+    fn radius_along(&self, axis: [f32; 2]) -> f32 {
+        let [a, b] = self.axes();
+        self.half[0] * dot(a, axis).abs() + self.half[1] * dot(b, axis).abs()
+    }
+
+    /// Distance from `p` to the rectangle (0 inside).
+    fn distance_to(&self, p: [f32; 2]) -> f32 {
+        let d = [p[0] - self.centre[0], p[1] - self.centre[1]];
+        let [a, b] = self.axes();
+        let (u, v) = (
+            dot(d, a).abs() - self.half[0],
+            dot(d, b).abs() - self.half[1],
+        );
+        u.max(0.0).hypot(v.max(0.0))
+    }
+}
+
+fn dot(a: [f32; 2], b: [f32; 2]) -> f32 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// Separating-axis test of two oriented rectangles.
+fn rects_overlap(p: &Rect, q: &Rect) -> bool {
+    let d = [q.centre[0] - p.centre[0], q.centre[1] - p.centre[1]];
+    p.axes()
+        .into_iter()
+        .chain(q.axes())
+        .all(|axis| dot(d, axis).abs() <= p.radius_along(axis) + q.radius_along(axis))
+}
+
+fn touches(jaw: &Rect, obstacle: &Obstacle) -> bool {
+    match obstacle.footprint {
+        Footprint::Square { edge, angle_deg } => rects_overlap(
+            jaw,
+            &Rect {
+                centre: obstacle.centre,
+                half: [edge / 2.0; 2],
+                angle: angle_deg.to_radians(),
+            },
+        ),
+        Footprint::Disc { radius } => jaw.distance_to(obstacle.centre) <= radius,
+    }
+}
+
+/// The two jaws at closing-axis orientation `deg`, grown by `grow` mm.
+fn jaws(g: &GripperParams, centre: [f32; 2], deg: f32, grow: f32) -> [Rect; 2] {
+    let a = deg.to_radians();
+    let offset = g.opening_mm / 2.0 + g.jaw_depth_mm / 2.0;
+    let half = [g.jaw_depth_mm / 2.0 + grow, g.jaw_width_mm / 2.0 + grow];
+    [1.0, -1.0].map(|side| Rect {
+        centre: [
+            centre[0] + side * offset * a.cos(),
+            centre[1] + side * offset * a.sin(),
+        ],
+        half,
+        angle: a,
+    })
+}
+
+/// Gripper contacts of `target` among `obstacles` (the target itself must
+/// not be among them).
+pub fn gripper_contacts(g: &GripperParams, target: &Target, obstacles: &[Obstacle]) -> Contacts {
+    let tip = target.z_mm - g.grasp_depth_mm;
+    let jaw_z = [tip, tip + g.jaw_height_mm];
+    let (cw_amount, ccw_amount) = turns(g.jaw_angle_deg, target.angle_deg);
+    // Between two checks a jaw corner moves at most r * step; growing the
+    // jaws by half of that covers the arc in between.
+    let reach = (g.opening_mm / 2.0 + g.jaw_depth_mm).hypot(g.jaw_width_mm / 2.0);
+    let step = g.sweep_step_deg;
+    let grow = g.clearance_mm + reach * step.to_radians() / 2.0;
+    let sweep = |sign: f32, amount: f32| {
+        let mut touched = Touched::default();
+        let steps = (amount / step).ceil().max(0.0) as u32;
+        for o in obstacles {
+            let overlaps_z = o.z[1] > jaw_z[0] && o.z[0] < jaw_z[1];
+            let hit = overlaps_z
+                && (0..=steps).any(|i| {
+                    let deg = g.jaw_angle_deg + sign * amount.min(i as f32 * step);
+                    jaws(g, target.centre, deg, grow)
+                        .iter()
+                        .any(|jaw| touches(jaw, o))
+                });
+            if hit {
+                touched.add(o.id);
+            }
+        }
+        touched
+    };
+    Contacts::Gripper {
+        cw: sweep(-1.0, cw_amount),
+        ccw: sweep(1.0, ccw_amount),
+    }
+}
+
+/// Suction contacts of `target` among `obstacles`.
+pub fn suction_contacts(s: &SuctionParams, target: &Target, obstacles: &[Obstacle]) -> Contacts {
+    let cup = Rect {
+        centre: target.centre,
+        half: [0.0; 2],
+        angle: 0.0,
+    };
+    let reach = s.cup_diameter_mm / 2.0 + s.clearance_mm;
+    let mut touched = Touched::default();
+    for o in obstacles {
+        let above = o.z[1] > target.z_mm - s.clearance_mm;
+        let near = match o.footprint {
+            Footprint::Square { edge, angle_deg } => {
+                let square = Rect {
+                    centre: o.centre,
+                    half: [edge / 2.0; 2],
+                    angle: angle_deg.to_radians(),
+                };
+                square.distance_to(cup.centre) <= reach
+            }
+            Footprint::Disc { radius } => {
+                let d = (o.centre[0] - cup.centre[0]).hypot(o.centre[1] - cup.centre[1]);
+                d <= reach + radius
+            }
+        };
+        if above && near {
+            touched.add(o.id);
+        }
+    }
+    Contacts::Suction { touched }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cube(id: u32, x: f32, y: f32, top: f32, angle_deg: f32) -> Obstacle {
+        Obstacle {
+            id,
+            centre: [x, y],
+            footprint: Footprint::Square {
+                edge: 10.0,
+                angle_deg,
+            },
+            z: [top - 10.0, top],
+        }
+    }
+
+    fn target(angle_deg: f32) -> Target {
+        Target {
+            centre: [0.0, 0.0],
+            z_mm: 10.0,
+            angle_deg,
+        }
+    }
+
+    #[test]
+    fn notation() {
+        let t = |ids: &[u32]| {
+            let mut t = Touched::default();
+            ids.iter().for_each(|&i| t.add(i));
+            t
+        };
+        let g = |cw: &[u32], ccw: &[u32]| {
+            Contacts::Gripper {
+                cw: t(cw),
+                ccw: t(ccw),
+            }
+            .to_string()
+        };
+        assert_eq!(g(&[], &[]), "no");
+        assert_eq!(g(&[3], &[]), "c:3");
+        assert_eq!(g(&[], &[5]), "cc:5");
+        assert_eq!(g(&[4], &[0]), "c:4 or cc:0");
+        assert_eq!(g(&[2, 7], &[]), "c:2,7");
+        let many: Vec<u32> = (0..20).collect();
+        assert!(g(&many, &[]).ends_with(",15,+4"));
+        let s = Contacts::Suction { touched: t(&[3]) };
+        assert_eq!(s.to_string(), "s:3");
+        assert_eq!(s.free_ways(), 0);
+    }
+
+    #[test]
+    fn turn_amounts() {
+        assert_eq!(turns(0.0, 30.0), (60.0, 30.0));
+        assert_eq!(turns(0.0, 80.0), (10.0, 80.0));
+        assert_eq!(turns(10.0, 100.0), (0.0, 0.0));
+    }
+
+    #[test]
+    fn isolated_cube_is_free() {
+        let g = GripperParams::default();
+        g.check(10.0).unwrap();
+        let far = [
+            cube(1, 40.0, 0.0, 10.0, 0.0),
+            cube(2, 0.0, -40.0, 20.0, 10.0),
+        ];
+        assert_eq!(gripper_contacts(&g, &target(30.0), &far).to_string(), "no");
+    }
+
+    #[test]
+    fn lower_layer_neighbour_is_below_the_jaws() {
+        let g = GripperParams::default();
+        // In the jaw path but one layer down: its top (10 mm) is below the
+        // jaw tips (17 mm).
+        let low = [cube(1, 15.0, 0.0, 10.0, 0.0)];
+        let on_layer_2 = Target {
+            z_mm: 20.0,
+            ..target(0.0)
+        };
+        assert_eq!(gripper_contacts(&g, &on_layer_2, &low).to_string(), "no");
+    }
+
+    #[test]
+    fn neighbour_in_the_start_pose_blocks_both_ways() {
+        let g = GripperParams::default();
+        // Jaws at 0 deg reach x from 9 to 12 mm; a cube centred at 15 mm
+        // sits in the jaw at the start pose.
+        let obstacles = [cube(4, 15.0, 0.0, 10.0, 0.0)];
+        let c = gripper_contacts(&g, &target(30.0), &obstacles);
+        assert_eq!(c.to_string(), "c:4 or cc:4");
+        assert_eq!(c.free_ways(), 0);
+    }
+
+    #[test]
+    fn turning_direction_decides() {
+        let g = GripperParams::default();
+        // Target at 40 deg: clockwise turns 40 deg (jaws sweep -40..0),
+        // counter-clockwise 50 deg (0..50). A cube at polar angle 30 deg is
+        // only in the counter-clockwise arc; one at -32 deg only in the
+        // clockwise arc.
+        let at = |id, deg: f32| {
+            let r = 12.5f32;
+            let (s, c) = deg.to_radians().sin_cos();
+            Obstacle {
+                id,
+                centre: [r * c, r * s],
+                footprint: Footprint::Disc { radius: 1.0 },
+                z: [0.0, 10.0],
+            }
+        };
+        let ccw_only = gripper_contacts(&g, &target(40.0), &[at(5, 30.0)]);
+        assert_eq!(ccw_only.to_string(), "cc:5");
+        assert_eq!(ccw_only.free_ways(), 1);
+        let cw_only = gripper_contacts(&g, &target(40.0), &[at(3, -32.0)]);
+        assert_eq!(cw_only.to_string(), "c:3");
+        // The arc ends where the jaws face the faces: at -40 deg (clockwise)
+        // and +50 deg; 85 deg is beyond both.
+        let beyond = gripper_contacts(&g, &target(40.0), &[at(1, 85.0)]);
+        assert_eq!(beyond.to_string(), "no");
+    }
+
+    #[test]
+    fn opening_must_clear_the_diagonal() {
+        let g = GripperParams {
+            opening_mm: 14.0,
+            ..GripperParams::default()
+        };
+        assert!(matches!(
+            g.check(10.0),
+            Err(ContactError::OpeningTooSmall { .. })
+        ));
+        assert!(g.check(5.0).is_ok());
+    }
+
+    #[test]
+    fn suction_cup() {
+        let s = SuctionParams::default();
+        let t = target(0.0);
+        // Same layer, faces 1 mm apart: the 4 mm cup on the target's centre
+        // stays 6 mm away.
+        assert_eq!(
+            suction_contacts(&s, &t, &[cube(1, 11.0, 0.0, 10.0, 0.0)]).to_string(),
+            "no"
+        );
+        // A cube lying half over the target, higher up.
+        let over = [cube(2, 6.0, 0.0, 20.0, 0.0)];
+        assert_eq!(suction_contacts(&s, &t, &over).to_string(), "s:2");
+        // Unknown height and position close by: assumed in the way.
+        let unknown = [Obstacle {
+            id: 7,
+            centre: [3.0, 3.0],
+            footprint: Footprint::Disc { radius: 3.0 },
+            z: [f32::NEG_INFINITY, f32::INFINITY],
+        }];
+        assert_eq!(suction_contacts(&s, &t, &unknown).to_string(), "s:7");
+    }
+}

@@ -1,0 +1,393 @@
+//! The picking plan (method.md A.7 and A.8): from the instances of one
+//! frame, their fused faces and angles, estimate contacts and choose the
+//! workpiece to take. [`Planner`] runs fusion, Harris, angle, contacts and
+//! selection on one frame; [`table`] and [`overlay`] present the result.
+//!
+//! Pure computation: the caller supplies the rectified left image, the
+//! disparity, the point map and the instances.
+
+pub mod contacts;
+pub mod overlay;
+pub mod select;
+pub mod table;
+
+use crate::vision::angle::{self, AngleFailure, AngleParams, AngleScratch, EdgeAngle};
+use crate::vision::corners::{self, Corner, CornerError, GrayView, Harris, HarrisParams};
+use crate::vision::fuse::{
+    DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
+};
+use crate::vision::instance::{CubeClass, Instance};
+use crate::vision::layers::layer_of;
+use contacts::{ContactError, Contacts, Footprint, GripperParams, Obstacle, SuctionParams, Target};
+use select::{Choice, Status};
+
+/// The end effector in use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Tool {
+    Gripper(GripperParams),
+    Suction(SuctionParams),
+}
+
+/// Everything the plan stage is configured with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanParams {
+    pub fuse: FuseParams,
+    pub harris: HarrisParams,
+    pub angle: AngleParams,
+    pub tool: Tool,
+    /// Tie-break reference point: the bin centre in the cell frame, mm.
+    pub bin_centre_mm: [f32; 2],
+}
+
+impl Default for PlanParams {
+    fn default() -> Self {
+        Self {
+            fuse: FuseParams::default(),
+            harris: HarrisParams::default(),
+            angle: AngleParams::default(),
+            tool: Tool::Gripper(GripperParams::default()),
+            bin_centre_mm: [200.0, 0.0],
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PlanError {
+    #[error(transparent)]
+    Fuse(#[from] FuseError),
+    #[error(transparent)]
+    Corners(#[from] CornerError),
+    #[error(transparent)]
+    Tool(#[from] ContactError),
+    #[error("left image is {image:?} px but the disparity is {disparity:?} px")]
+    SizeMismatch {
+        image: [usize; 2],
+        disparity: [usize; 2],
+    },
+}
+
+/// One workpiece of the plan: one row of the plan table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    /// The instance's id (the table's `No`).
+    pub no: u32,
+    pub class: CubeClass,
+    pub depth: FaceDepth,
+    /// Estimated layer (EL), when the face has a depth.
+    pub layer: Option<u32>,
+    /// Face angle in the image (estimator output).
+    pub image_angle: Result<EdgeAngle, AngleFailure>,
+    /// Face angle in the cell frame, [0, 90) degrees, when both the depth
+    /// and the image angle are known.
+    pub angle_deg: Option<f32>,
+    /// `None` where they cannot be estimated (no depth; for the gripper,
+    /// no angle).
+    pub contacts: Option<Contacts>,
+    pub status: Status,
+}
+
+impl Row {
+    pub fn face(&self) -> Option<&FusedFace> {
+        match &self.depth {
+            FaceDepth::Fused(face) => Some(face),
+            FaceDepth::Flagged(_) => None,
+        }
+    }
+}
+
+/// A picking plan for one frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Plan {
+    pub rows: Vec<Row>,
+    pub choice: Choice,
+}
+
+/// Runs the plan stage, keeping its buffers from frame to frame.
+#[derive(Debug)]
+pub struct Planner {
+    params: PlanParams,
+    fuser: Fuser,
+    harris: Harris,
+    candidates: Vec<Corner>,
+    per_instance: Vec<Vec<Corner>>,
+    scratch: AngleScratch,
+    obstacles: Vec<Obstacle>,
+}
+
+impl Planner {
+    pub fn new(params: PlanParams) -> Result<Self, PlanError> {
+        if let Tool::Gripper(g) = &params.tool {
+            for class in [CubeClass::Edge5, CubeClass::Edge10] {
+                g.check(class.edge_mm())?;
+            }
+        }
+        Ok(Self {
+            fuser: Fuser::new(params.fuse.clone())?,
+            harris: Harris::new(params.harris)?,
+            params,
+            candidates: Vec::new(),
+            per_instance: Vec::new(),
+            scratch: AngleScratch::default(),
+            obstacles: Vec::new(),
+        })
+    }
+
+    pub fn params(&self) -> &PlanParams {
+        &self.params
+    }
+
+    /// The Harris candidates of the last frame, per instance (for the overlay).
+    pub fn corners(&self) -> &[Vec<Corner>] {
+        &self.per_instance
+    }
+
+    /// Plan one frame into `plan` (its rows are replaced).
+    pub fn plan(
+        &mut self,
+        image: GrayView<'_>,
+        disparity: &DisparityView<'_>,
+        map: &impl PointMap,
+        instances: &[Instance],
+        plan: &mut Plan,
+    ) -> Result<(), PlanError> {
+        if [image.width(), image.height()] != [disparity.width(), disparity.height()] {
+            return Err(PlanError::SizeMismatch {
+                image: [image.width(), image.height()],
+                disparity: [disparity.width(), disparity.height()],
+            });
+        }
+        self.harris.response(image);
+        self.harris.candidates(&mut self.candidates);
+        corners::assign_to_instances(&self.candidates, instances, &mut self.per_instance);
+        plan.rows.clear();
+        for (inst, corners) in instances.iter().zip(&self.per_instance) {
+            let depth = self.fuser.fuse(inst, disparity, map)?;
+            let image_angle =
+                angle::estimate(&self.params.angle, &inst.mask, corners, &mut self.scratch);
+            let face = match &depth {
+                FaceDepth::Fused(face) => Some(*face),
+                FaceDepth::Flagged(_) => None,
+            };
+            let angle_deg = match (&face, &image_angle) {
+                (Some(face), Ok(a)) => cell_angle(face, a, map),
+                _ => None,
+            };
+            plan.rows.push(Row {
+                no: inst.id,
+                class: inst.class,
+                depth,
+                layer: face.map(|f| layer_of(f.z_mm, inst.class.edge_mm())),
+                image_angle,
+                angle_deg,
+                contacts: None,
+                status: Status::Pickable { free_ways: 0 },
+            });
+        }
+        for i in 0..plan.rows.len() {
+            let contacts = self.contacts_of(i, &plan.rows, instances, map);
+            plan.rows[i].contacts = contacts;
+        }
+        for row in &mut plan.rows {
+            row.status = select::status(row, &self.params.tool);
+        }
+        plan.choice = select::choose(&plan.rows, &self.params.tool, self.params.bin_centre_mm);
+        Ok(())
+    }
+
+    /// Contacts of row `i` against every other instance of the frame.
+    fn contacts_of(
+        &mut self,
+        i: usize,
+        rows: &[Row],
+        instances: &[Instance],
+        map: &impl PointMap,
+    ) -> Option<Contacts> {
+        let face = rows[i].face()?;
+        self.obstacles.clear();
+        for (j, (row, inst)) in rows.iter().zip(instances).enumerate() {
+            if j == i {
+                continue;
+            }
+            if let Some(o) = obstacle(row, inst, face, map) {
+                self.obstacles.push(o);
+            }
+        }
+        match &self.params.tool {
+            Tool::Gripper(g) => {
+                let target = Target {
+                    centre: face.centre_mm,
+                    z_mm: face.z_mm,
+                    angle_deg: rows[i].angle_deg?,
+                };
+                Some(contacts::gripper_contacts(g, &target, &self.obstacles))
+            }
+            Tool::Suction(s) => {
+                let target = Target {
+                    centre: face.centre_mm,
+                    z_mm: face.z_mm,
+                    angle_deg: rows[i].angle_deg.unwrap_or(0.0),
+                };
+                Some(contacts::suction_contacts(s, &target, &self.obstacles))
+            }
+        }
+    }
+}
+
+/// Another row as an obstacle for a target whose face is `target`. A
+/// workpiece without a depth is placed by mapping its mask centroid at the
+/// target's disparity (neighbours are close in height, so the error in
+/// their relative position is small) and treated as of unknown height: it
+/// is in the way of anything near it. A workpiece of unknown angle is its
+/// circumscribed disc.
+fn obstacle(
+    row: &Row,
+    inst: &Instance,
+    target: &FusedFace,
+    map: &impl PointMap,
+) -> Option<Obstacle> {
+    let edge = row.class.edge_mm();
+    let footprint = match row.angle_deg {
+        Some(angle_deg) => Footprint::Square { edge, angle_deg },
+        None => Footprint::Disc {
+            radius: edge * std::f32::consts::FRAC_1_SQRT_2,
+        },
+    };
+    match row.face() {
+        Some(face) => Some(Obstacle {
+            id: row.no,
+            centre: face.centre_mm,
+            footprint,
+            z: [face.z_mm - edge, face.z_mm],
+        }),
+        None => {
+            let [u, v] = inst.mask.centroid()?;
+            let p = map.point(u, v, target.centre_disp16)?;
+            Some(Obstacle {
+                id: row.no,
+                centre: [p[0], p[1]],
+                footprint,
+                z: [f32::NEG_INFINITY, f32::INFINITY],
+            })
+        }
+    }
+}
+
+/// The image angle carried into the cell frame: map the face centre and a
+/// point 10 px along the edge direction at the face's disparity, and take
+/// the angle of the resulting cell-frame vector (any rotation or mirroring
+/// between image and cell is thereby accounted for).
+fn cell_angle(face: &FusedFace, angle: &EdgeAngle, map: &impl PointMap) -> Option<f32> {
+    let [a, b] = angle.edge;
+    let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+    let dir = if len > 0.0 {
+        [(b[0] - a[0]) / len, (b[1] - a[1]) / len]
+    } else {
+        let (s, c) = angle.deg.to_radians().sin_cos();
+        [c, s]
+    };
+    let [u, v] = face.centre_px;
+    let p = map.point(u, v, face.centre_disp16)?;
+    let q = map.point(u + 10.0 * dir[0], v + 10.0 * dir[1], face.centre_disp16)?;
+    Some(angle::fold90((q[1] - p[1]).atan2(q[0] - p[0]).to_degrees()))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::vision::angle::tests::render;
+    use crate::vision::fuse::tests::DownCamera;
+    use crate::vision::fuse::INVALID_DISPARITY;
+
+    /// A scene of squares in a 1280 x 1024 view with their top-face heights:
+    /// `(u, v, side px, image angle, z mm)`. Pixels outside every square
+    /// are the stage (z = 0). Returns the image, the disparity and the
+    /// instances.
+    pub(crate) fn scene(
+        squares: &[(f32, f32, f32, f32, f32)],
+    ) -> (Vec<u8>, Vec<u16>, Vec<Instance>) {
+        let cam = DownCamera::standard();
+        let geometry: Vec<(f32, f32, f32, f32)> =
+            squares.iter().map(|q| (q.0, q.1, q.2, q.3)).collect();
+        let synth = render(1280, 1024, &geometry);
+        let mut disp = vec![cam.disp16(0.0).round() as u16; 1280 * 1024];
+        for (inst, q) in synth.instances.iter().zip(squares) {
+            for (x, y) in inst.mask.pixels() {
+                disp[y as usize * 1280 + x as usize] = cam.disp16(q.4).round() as u16;
+            }
+        }
+        (synth.image, disp, synth.instances)
+    }
+
+    fn run(squares: &[(f32, f32, f32, f32, f32)], params: PlanParams) -> Plan {
+        let (image, disp, instances) = scene(squares);
+        let mut planner = Planner::new(params).unwrap();
+        let mut plan = Plan::default();
+        planner
+            .plan(
+                GrayView::new(1280, 1024, &image).unwrap(),
+                &DisparityView::new(1280, 1024, &disp).unwrap(),
+                &DownCamera::standard(),
+                &instances,
+                &mut plan,
+            )
+            .unwrap();
+        plan
+    }
+
+    /// 10 mm is 42 px at 20 mm height with the standard camera
+    /// (0.2375 mm / px), 40 px at 10 mm.
+    #[test]
+    fn top_layer_free_workpiece_is_chosen() {
+        let plan = run(
+            &[
+                (400.0, 400.0, 40.0, 10.0, 10.0),
+                (700.0, 400.0, 42.0, 25.0, 20.0),
+                (400.0, 700.0, 40.0, 60.0, 10.0),
+            ],
+            PlanParams::default(),
+        );
+        let layers: Vec<Option<u32>> = plan.rows.iter().map(|r| r.layer).collect();
+        assert_eq!(layers, [Some(1), Some(2), Some(1)]);
+        for (row, want) in plan.rows.iter().zip([10.0, 25.0, 60.0]) {
+            let got = row.angle_deg.unwrap();
+            assert!(
+                angle::error_mod90(got, want) < 2.0,
+                "row {} angle {got}",
+                row.no
+            );
+            assert_eq!(row.contacts.as_ref().unwrap().to_string(), "no");
+        }
+        assert_eq!(plan.choice.picked(), Some(1));
+    }
+
+    #[test]
+    fn a_face_without_depth_is_flagged_and_in_the_way() {
+        let (image, mut disp, instances) = scene(&[
+            (600.0, 500.0, 42.0, 0.0, 20.0),
+            (645.0, 500.0, 42.0, 0.0, 20.0),
+        ]);
+        for (x, y) in instances[1].mask.pixels() {
+            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+        }
+        let mut planner = Planner::new(PlanParams::default()).unwrap();
+        let mut plan = Plan::default();
+        planner
+            .plan(
+                GrayView::new(1280, 1024, &image).unwrap(),
+                &DisparityView::new(1280, 1024, &disp).unwrap(),
+                &DownCamera::standard(),
+                &instances,
+                &mut plan,
+            )
+            .unwrap();
+        assert!(matches!(
+            plan.rows[1].status,
+            Status::Unpickable(select::Why::NoDepth(_))
+        ));
+        assert_eq!(
+            plan.rows[0].contacts.as_ref().unwrap().to_string(),
+            "c:1 or cc:1"
+        );
+        assert!(matches!(plan.choice, Choice::None(_)), "{:?}", plan.choice);
+    }
+}

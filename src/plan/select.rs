@@ -1,0 +1,405 @@
+//! Pick selection (method.md A.8): which workpiece to take now, or why
+//! none can be taken. Never a blind pick: a workpiece is only a candidate
+//! when its depth, its tilt, its angle (for the gripper) and its contacts
+//! are all known and fine.
+//!
+//! Order among the candidates:
+//! 1. highest layer first (the reference takes the top layer);
+//! 2. then contact-free both ways before free one way only (a free turn in
+//!    either direction leaves a margin for error in the angle);
+//! 3. then the highest fusion confidence (the best measured depth);
+//! 4. then nearest the bin centre (away from the walls);
+//! 5. then the lowest number, so that the choice is deterministic.
+//!
+//! When every top-layer workpiece is blocked, a free workpiece of a lower
+//! layer is taken: the contact check has shown nothing is on or beside it
+//! within the tool's reach, and taking it often frees the top.
+
+use std::fmt;
+
+use super::contacts::{turns, Contacts, Turn};
+use super::{Row, Tool};
+use crate::vision::fuse::DepthFlag;
+
+/// Why a workpiece cannot be taken now.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Why {
+    /// The face has no trustworthy depth.
+    NoDepth(DepthFlag),
+    /// The gripper needs the face angle and none was found.
+    NoAngle,
+    /// The face is tilted past the tool's limit.
+    Tilted { tilt_deg: f32, limit_deg: f32 },
+    /// Every way of taking it touches another workpiece.
+    Blocked,
+}
+
+impl fmt::Display for Why {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Why::NoDepth(DepthFlag::TooFewDepths {
+                valid_pixels,
+                mask_pixels,
+                required,
+            }) => write!(
+                f,
+                "too little depth: {valid_pixels} of {mask_pixels} px valid, {required} needed"
+            ),
+            Why::NoDepth(DepthFlag::NoPlane { .. }) => f.write_str("too little depth: no plane"),
+            Why::NoDepth(DepthFlag::CentreUnmapped) => {
+                f.write_str("too little depth: centre unmapped")
+            }
+            Why::NoAngle => f.write_str("no angle"),
+            Why::Tilted {
+                tilt_deg,
+                limit_deg,
+            } => write!(f, "tilted {tilt_deg:.0} deg, limit {limit_deg:.0}"),
+            Why::Blocked => f.write_str("blocked"),
+        }
+    }
+}
+
+/// A row's verdict.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Status {
+    /// Can be taken; `free_ways` is 2 when the gripper may turn either way
+    /// (always 1 for the suction cup).
+    Pickable {
+        free_ways: u8,
+    },
+    Unpickable(Why),
+}
+
+impl fmt::Display for Status {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Status::Pickable { .. } => f.write_str("pickable"),
+            Status::Unpickable(why) => why.fmt(f),
+        }
+    }
+}
+
+/// The chosen workpiece and how to take it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Pick {
+    /// Index into the plan's rows.
+    pub row: usize,
+    /// The workpiece's number.
+    pub no: u32,
+    /// Gripper only: which way to turn, and the jaw orientation to turn to
+    /// (cell frame, degrees).
+    pub turn: Option<(Turn, f32)>,
+}
+
+/// Why nothing is picked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum NoPick {
+    /// No workpiece was detected.
+    EmptyBin,
+    /// Every workpiece is unpickable; how many for each reason.
+    Unpickable {
+        blocked: usize,
+        tilted: usize,
+        no_depth: usize,
+        no_angle: usize,
+    },
+}
+
+impl fmt::Display for NoPick {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            NoPick::EmptyBin => f.write_str("no workpiece detected"),
+            NoPick::Unpickable {
+                blocked,
+                tilted,
+                no_depth,
+                no_angle,
+            } => {
+                let parts = [
+                    (*blocked, "blocked"),
+                    (*tilted, "tilted past the tool's limit"),
+                    (*no_depth, "too little depth"),
+                    (*no_angle, "no angle"),
+                ];
+                let total: usize = parts.iter().map(|p| p.0).sum();
+                f.write_str("nothing can be picked safely:")?;
+                for (i, (n, what)) in parts.iter().filter(|p| p.0 > 0).enumerate() {
+                    let sep = if i == 0 { " " } else { ", " };
+                    write!(f, "{sep}{n} of {total} {what}")?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The outcome of selection.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Choice {
+    Pick(Pick),
+    None(NoPick),
+}
+
+impl Default for Choice {
+    fn default() -> Self {
+        Choice::None(NoPick::EmptyBin)
+    }
+}
+
+impl Choice {
+    /// Number of the chosen workpiece.
+    pub fn picked(&self) -> Option<u32> {
+        match self {
+            Choice::Pick(p) => Some(p.no),
+            Choice::None(_) => None,
+        }
+    }
+}
+
+/// The verdict on one row, given its depth, angle and contacts.
+pub fn status(row: &Row, tool: &Tool) -> Status {
+    let face = match row.depth {
+        crate::vision::fuse::FaceDepth::Fused(face) => face,
+        crate::vision::fuse::FaceDepth::Flagged(flag) => {
+            return Status::Unpickable(Why::NoDepth(flag))
+        }
+    };
+    let limit_deg = match tool {
+        Tool::Gripper(g) => g.max_tilt_deg,
+        Tool::Suction(s) => s.max_tilt_deg,
+    };
+    if face.tilt_deg > limit_deg {
+        return Status::Unpickable(Why::Tilted {
+            tilt_deg: face.tilt_deg,
+            limit_deg,
+        });
+    }
+    match &row.contacts {
+        None => Status::Unpickable(Why::NoAngle),
+        Some(c) if c.free_ways() == 0 => Status::Unpickable(Why::Blocked),
+        Some(c) => Status::Pickable {
+            free_ways: c.free_ways(),
+        },
+    }
+}
+
+/// Choose among the rows (statuses already set); see the module docs for
+/// the order.
+pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
+    if rows.is_empty() {
+        return Choice::None(NoPick::EmptyBin);
+    }
+    let key = |row: &Row| {
+        let face = row.face().expect("pickable rows have a face");
+        let free = match row.status {
+            Status::Pickable { free_ways } => free_ways,
+            Status::Unpickable(_) => 0,
+        };
+        let [x, y] = face.centre_mm;
+        let dist = (x - bin_centre_mm[0]).hypot(y - bin_centre_mm[1]);
+        (row.layer.unwrap_or(0), free, face.confidence, dist, row.no)
+    };
+    let best = rows
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| matches!(r.status, Status::Pickable { .. }))
+        .min_by(|(_, a), (_, b)| {
+            let (ka, kb) = (key(a), key(b));
+            kb.0.cmp(&ka.0)
+                .then(kb.1.cmp(&ka.1))
+                .then(kb.2.total_cmp(&ka.2))
+                .then(ka.3.total_cmp(&kb.3))
+                .then(ka.4.cmp(&kb.4))
+        });
+    let Some((index, row)) = best else {
+        let count = |f: fn(&Why) -> bool| {
+            rows.iter()
+                .filter(|r| matches!(r.status, Status::Unpickable(w) if f(&w)))
+                .count()
+        };
+        return Choice::None(NoPick::Unpickable {
+            blocked: count(|w| matches!(w, Why::Blocked)),
+            tilted: count(|w| matches!(w, Why::Tilted { .. })),
+            no_depth: count(|w| matches!(w, Why::NoDepth(_))),
+            no_angle: count(|w| matches!(w, Why::NoAngle)),
+        });
+    };
+    let turn = match (tool, &row.contacts, row.angle_deg) {
+        (Tool::Gripper(g), Some(Contacts::Gripper { cw, ccw }), Some(angle)) => {
+            let (by_cw, by_ccw) = turns(g.jaw_angle_deg, angle);
+            // Both free: the shorter turn (clockwise on a tie).
+            let clockwise = cw.is_empty() && (!ccw.is_empty() || by_cw <= by_ccw);
+            Some(match clockwise {
+                true => (Turn::Clockwise, g.jaw_angle_deg - by_cw),
+                false => (Turn::CounterClockwise, g.jaw_angle_deg + by_ccw),
+            })
+        }
+        _ => None,
+    };
+    Choice::Pick(Pick {
+        row: index,
+        no: row.no,
+        turn,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::contacts::{GripperParams, SuctionParams, Touched};
+    use crate::vision::angle::{AngleFailure, EdgeAngle};
+    use crate::vision::fuse::{FaceDepth, FusedFace};
+    use crate::vision::instance::CubeClass;
+
+    fn row(no: u32, layer: u32, confidence: f32, x: f32, contacts: &str) -> Row {
+        let face = FusedFace {
+            z_mm: layer as f32 * 10.0,
+            centre_mm: [x, 0.0],
+            centre_px: [0.0; 2],
+            centre_disp16: 1000,
+            tilt_deg: 0.0,
+            valid_pixels: 100,
+            mask_pixels: 100,
+            confidence,
+        };
+        let touched = |s: &str| {
+            let mut t = Touched::default();
+            for id in s.split(',').filter(|s| !s.is_empty()) {
+                t.add(id.parse().unwrap());
+            }
+            t
+        };
+        let (cw, ccw) = contacts.split_once('|').unwrap();
+        Row {
+            no,
+            class: CubeClass::Edge10,
+            depth: FaceDepth::Fused(face),
+            layer: Some(layer),
+            image_angle: Ok(EdgeAngle {
+                deg: 30.0,
+                edge: [[0.0; 2], [1.0, 0.0]],
+            }),
+            angle_deg: Some(30.0),
+            contacts: Some(Contacts::Gripper {
+                cw: touched(cw),
+                ccw: touched(ccw),
+            }),
+            status: Status::Pickable { free_ways: 0 },
+        }
+    }
+
+    fn decide(mut rows: Vec<Row>, tool: &Tool) -> (Vec<Row>, Choice) {
+        for r in &mut rows {
+            r.status = status(r, tool);
+        }
+        let choice = choose(&rows, tool, [0.0, 0.0]);
+        (rows, choice)
+    }
+
+    fn gripper() -> Tool {
+        Tool::Gripper(GripperParams::default())
+    }
+
+    #[test]
+    fn order_layer_then_free_ways_then_confidence_then_centre() {
+        let g = gripper();
+        // Layer beats everything.
+        let (_, c) = decide(
+            vec![row(0, 1, 1.0, 0.0, "|"), row(1, 2, 0.5, 50.0, "3|")],
+            &g,
+        );
+        assert_eq!(c.picked(), Some(1));
+        // Same layer: free both ways beats free one way.
+        let (_, c) = decide(
+            vec![row(0, 2, 1.0, 0.0, "3|"), row(1, 2, 0.5, 50.0, "|")],
+            &g,
+        );
+        assert_eq!(c.picked(), Some(1));
+        // Then confidence, then distance to the bin centre.
+        let (_, c) = decide(
+            vec![row(0, 2, 0.8, 0.0, "|"), row(1, 2, 0.9, 50.0, "|")],
+            &g,
+        );
+        assert_eq!(c.picked(), Some(1));
+        let (_, c) = decide(
+            vec![row(0, 2, 0.9, 30.0, "|"), row(1, 2, 0.9, -20.0, "|")],
+            &g,
+        );
+        assert_eq!(c.picked(), Some(1));
+        // A blocked top-layer piece gives way to a free one below.
+        let (rows, c) = decide(
+            vec![row(0, 3, 1.0, 0.0, "1|2"), row(1, 1, 0.5, 0.0, "|")],
+            &g,
+        );
+        assert_eq!(rows[0].status, Status::Unpickable(Why::Blocked));
+        assert_eq!(c.picked(), Some(1));
+    }
+
+    #[test]
+    fn turn_goes_the_free_way_or_the_short_way() {
+        let g = gripper();
+        // Jaws at 0, face at 30: clockwise is 30 deg, counter-clockwise 60.
+        let (_, c) = decide(vec![row(0, 1, 1.0, 0.0, "|")], &g);
+        let Choice::Pick(p) = c else { panic!() };
+        assert_eq!(p.turn, Some((Turn::Clockwise, -30.0)));
+        let (_, c) = decide(vec![row(0, 1, 1.0, 0.0, "4|")], &g);
+        let Choice::Pick(p) = c else { panic!() };
+        assert_eq!(p.turn, Some((Turn::CounterClockwise, 60.0)));
+    }
+
+    #[test]
+    fn nothing_pickable_says_why() {
+        let g = gripper();
+        let (_, c) = decide(vec![], &g);
+        assert_eq!(c, Choice::None(NoPick::EmptyBin));
+        let mut tilted = row(1, 2, 1.0, 0.0, "|");
+        if let FaceDepth::Fused(f) = &mut tilted.depth {
+            f.tilt_deg = 30.0;
+        }
+        let mut no_angle = row(2, 2, 1.0, 0.0, "|");
+        no_angle.image_angle = Err(AngleFailure::TooFewCorners { corners: 1 });
+        no_angle.angle_deg = None;
+        no_angle.contacts = None;
+        let mut no_depth = row(3, 1, 1.0, 0.0, "|");
+        no_depth.depth = FaceDepth::Flagged(DepthFlag::TooFewDepths {
+            valid_pixels: 3,
+            mask_pixels: 400,
+            required: 30,
+        });
+        let rows = vec![row(0, 2, 1.0, 0.0, "1|1"), tilted, no_angle, no_depth];
+        let (rows, c) = decide(rows, &g);
+        assert_eq!(
+            c,
+            Choice::None(NoPick::Unpickable {
+                blocked: 1,
+                tilted: 1,
+                no_depth: 1,
+                no_angle: 1
+            })
+        );
+        let Choice::None(why) = c else { panic!() };
+        assert_eq!(
+            why.to_string(),
+            "nothing can be picked safely: 1 of 4 blocked, 1 of 4 tilted past the tool's limit, \
+             1 of 4 too little depth, 1 of 4 no angle"
+        );
+        assert_eq!(
+            rows[3].status.to_string(),
+            "too little depth: 3 of 400 px valid, 30 needed"
+        );
+        // The suction cup's tilt limit is its own.
+        let s = Tool::Suction(SuctionParams {
+            max_tilt_deg: 40.0,
+            ..SuctionParams::default()
+        });
+        let mut r = row(0, 1, 1.0, 0.0, "|");
+        if let FaceDepth::Fused(f) = &mut r.depth {
+            f.tilt_deg = 30.0;
+        }
+        r.contacts = Some(Contacts::Suction {
+            touched: Touched::default(),
+        });
+        let (_, c) = decide(vec![r], &s);
+        assert_eq!(c.picked(), Some(0));
+    }
+}

@@ -1,0 +1,243 @@
+//! The plan as the reference prints it (`No | x | y | z | EL | angle |
+//! contacts`, the chosen row marked) and as JSON lines, one object per row.
+
+use std::fmt;
+
+use super::contacts::Turn;
+use super::select::{Choice, Status, Why};
+use super::{Plan, Row};
+use crate::vision::instance::CubeClass;
+
+fn opt(v: Option<f32>, width: usize) -> String {
+    v.map_or_else(|| format!("{:>width$}", "-"), |v| format!("{v:>width$.1}"))
+}
+
+/// Write the plan table: x, y in the cell frame and z above the stage (mm,
+/// one decimal), EL the estimated layer, angle in the cell frame [0, 90).
+/// Unpickable rows say why after the contacts; the chosen row ends with
+/// `<- pick` and the turn to make. Without a pick, a last line says why.
+pub fn write_table(plan: &Plan, out: &mut impl fmt::Write) -> fmt::Result {
+    writeln!(out, "No  |   x mm |   y mm |  z mm | EL | angle | contacts")?;
+    for (i, row) in plan.rows.iter().enumerate() {
+        let face = row.face();
+        let contacts = row
+            .contacts
+            .as_ref()
+            .map_or("-".to_string(), |c| c.to_string());
+        let el = row.layer.map_or("-".to_string(), |l| l.to_string());
+        write!(
+            out,
+            "{:<3} | {} | {} | {} | {el:>2} | {} | {contacts}",
+            row.no,
+            opt(face.map(|f| f.centre_mm[0]), 6),
+            opt(face.map(|f| f.centre_mm[1]), 6),
+            opt(face.map(|f| f.z_mm), 5),
+            opt(row.angle_deg, 5),
+        )?;
+        match (&plan.choice, row.status) {
+            (Choice::Pick(p), _) if p.row == i => {
+                write!(out, "  <- pick")?;
+                if let Some((turn, jaw)) = p.turn {
+                    let way = if turn == Turn::Clockwise { "cw" } else { "ccw" };
+                    write!(out, " (turn {way} to {jaw:.1} deg)")?;
+                }
+            }
+            (_, Status::Unpickable(Why::Blocked)) | (_, Status::Pickable { .. }) => {}
+            (_, Status::Unpickable(why)) => write!(out, "  ({why})")?,
+        }
+        writeln!(out)?;
+    }
+    if let Choice::None(why) = &plan.choice {
+        writeln!(out, "{why}")?;
+    }
+    Ok(())
+}
+
+/// The table as a string.
+pub fn table(plan: &Plan) -> String {
+    let mut s = String::new();
+    write_table(plan, &mut s).expect("writing to a String cannot fail");
+    s
+}
+
+/// One row of the JSON-lines form.
+#[derive(Debug, serde::Serialize)]
+pub struct JsonRow {
+    pub no: u32,
+    pub class: CubeClass,
+    pub x_mm: Option<f32>,
+    pub y_mm: Option<f32>,
+    pub z_mm: Option<f32>,
+    pub layer: Option<u32>,
+    pub angle_deg: Option<f32>,
+    pub tilt_deg: Option<f32>,
+    pub confidence: Option<f32>,
+    pub valid_pixels: Option<usize>,
+    pub contacts: Option<String>,
+    /// `pickable` or the reason it is not.
+    pub status: String,
+    pub picked: bool,
+    /// For the chosen row with the gripper: the turn and the jaw angle.
+    pub turn: Option<Turn>,
+    pub jaw_angle_deg: Option<f32>,
+}
+
+impl JsonRow {
+    pub fn new(plan: &Plan, index: usize) -> Self {
+        let row: &Row = &plan.rows[index];
+        let face = row.face();
+        let pick = match &plan.choice {
+            Choice::Pick(p) if p.row == index => Some(p),
+            _ => None,
+        };
+        let valid_pixels = match row.depth {
+            crate::vision::fuse::FaceDepth::Fused(f) => Some(f.valid_pixels),
+            crate::vision::fuse::FaceDepth::Flagged(_) => None,
+        };
+        Self {
+            no: row.no,
+            class: row.class,
+            x_mm: face.map(|f| f.centre_mm[0]),
+            y_mm: face.map(|f| f.centre_mm[1]),
+            z_mm: face.map(|f| f.z_mm),
+            layer: row.layer,
+            angle_deg: row.angle_deg,
+            tilt_deg: face.map(|f| f.tilt_deg),
+            confidence: face.map(|f| f.confidence),
+            valid_pixels,
+            contacts: row.contacts.as_ref().map(|c| c.to_string()),
+            status: row.status.to_string(),
+            picked: pick.is_some(),
+            turn: pick.and_then(|p| p.turn).map(|t| t.0),
+            jaw_angle_deg: pick.and_then(|p| p.turn).map(|t| t.1),
+        }
+    }
+}
+
+/// Write the plan as JSON lines, one object per row ([`JsonRow`]).
+pub fn write_json_lines(plan: &Plan, out: &mut impl std::io::Write) -> std::io::Result<()> {
+    for i in 0..plan.rows.len() {
+        serde_json::to_writer(&mut *out, &JsonRow::new(plan, i))?;
+        out.write_all(b"\n")?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::contacts::{Contacts, Touched};
+    use crate::plan::select::{NoPick, Pick};
+    use crate::vision::angle::EdgeAngle;
+    use crate::vision::fuse::{DepthFlag, FaceDepth, FusedFace};
+
+    fn plan() -> Plan {
+        let face = |x, y, z| {
+            FaceDepth::Fused(FusedFace {
+                z_mm: z,
+                centre_mm: [x, y],
+                centre_px: [0.0; 2],
+                centre_disp16: 1000,
+                tilt_deg: 1.0,
+                valid_pixels: 900,
+                mask_pixels: 1000,
+                confidence: 0.8,
+            })
+        };
+        let mut ccw = Touched::default();
+        ccw.add(5);
+        let row = |no, depth, layer, angle_deg, contacts, status| Row {
+            no,
+            class: CubeClass::Edge10,
+            depth,
+            layer,
+            image_angle: Ok(EdgeAngle {
+                deg: 0.0,
+                edge: [[0.0; 2]; 2],
+            }),
+            angle_deg,
+            contacts,
+            status,
+        };
+        let free = Contacts::Gripper {
+            cw: Touched::default(),
+            ccw: Touched::default(),
+        };
+        let flag = DepthFlag::TooFewDepths {
+            valid_pixels: 4,
+            mask_pixels: 800,
+            required: 30,
+        };
+        Plan {
+            rows: vec![
+                row(
+                    3,
+                    face(196.04, 43.0, 21.0),
+                    Some(2),
+                    Some(54.0),
+                    Some(Contacts::Gripper {
+                        cw: Touched::default(),
+                        ccw,
+                    }),
+                    Status::Pickable { free_ways: 1 },
+                ),
+                row(
+                    4,
+                    face(202.0, 61.0, 31.0),
+                    Some(3),
+                    Some(83.0),
+                    Some(free),
+                    Status::Pickable { free_ways: 2 },
+                ),
+                row(
+                    6,
+                    FaceDepth::Flagged(flag),
+                    None,
+                    None,
+                    None,
+                    Status::Unpickable(Why::NoDepth(flag)),
+                ),
+            ],
+            choice: Choice::Pick(Pick {
+                row: 1,
+                no: 4,
+                turn: Some((Turn::Clockwise, -83.0)),
+            }),
+        }
+    }
+
+    #[test]
+    fn table_like_the_reference() {
+        let want = "\
+No  |   x mm |   y mm |  z mm | EL | angle | contacts
+3   |  196.0 |   43.0 |  21.0 |  2 |  54.0 | cc:5
+4   |  202.0 |   61.0 |  31.0 |  3 |  83.0 | no  <- pick (turn cw to -83.0 deg)
+6   |      - |      - |     - |  - |     - | -  (too little depth: 4 of 800 px valid, 30 needed)
+";
+        assert_eq!(table(&plan()), want);
+        let mut p = plan();
+        p.choice = Choice::None(NoPick::EmptyBin);
+        assert!(table(&p).ends_with("no workpiece detected\n"));
+    }
+
+    #[test]
+    fn json_lines_one_object_per_row() {
+        let mut out = Vec::new();
+        write_json_lines(&plan(), &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines.len(), 3);
+        assert_eq!(lines[0]["contacts"], "cc:5");
+        assert_eq!(lines[1]["picked"], true);
+        assert_eq!(lines[1]["turn"], "Clockwise");
+        assert_eq!(lines[1]["layer"], 3);
+        assert_eq!(lines[2]["z_mm"], serde_json::Value::Null);
+        assert_eq!(
+            lines[2]["status"],
+            "too little depth: 4 of 800 px valid, 30 needed"
+        );
+    }
+}

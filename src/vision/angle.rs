@@ -1,0 +1,491 @@
+//! Rotation of a cube's top face in the image (method.md A.6), as the angle
+//! of one face edge with the image's u axis, folded into [0, 90) degrees
+//! (a square looks the same every quarter turn). Measured from +u towards
+//! +v, i.e. clockwise on screen because v points down. The plan converts it
+//! to the cell frame.
+//!
+//! Two estimators:
+//! - [`AngleEstimator::Reference`]: the reference's corner-extremes rule on
+//!   the Harris candidates of the instance, made precise (see
+//!   [`reference_angle`]);
+//! - [`AngleEstimator::MinAreaRect`]: the minimum-area rectangle around the
+//!   mask, which uses every boundary pixel instead of two corners.
+
+use super::corners::Corner;
+use super::instance::Mask;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum AngleEstimator {
+    Reference,
+    MinAreaRect,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleParams {
+    pub estimator: AngleEstimator,
+    /// Corner candidates closer than this (px) belong to one corner.
+    pub corner_merge_px: f32,
+    /// Corners within this many px of an extreme coordinate share it.
+    pub extreme_tolerance_px: f32,
+    /// Two corners closer than this (px) cannot span a face edge.
+    pub min_edge_px: f32,
+}
+
+impl Default for AngleParams {
+    fn default() -> Self {
+        Self {
+            estimator: AngleEstimator::MinAreaRect,
+            corner_merge_px: 3.0,
+            extreme_tolerance_px: 2.0,
+            min_edge_px: 5.0,
+        }
+    }
+}
+
+/// An estimated face angle and the edge it was read from (image px,
+/// pixel centres at integer coordinates).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EdgeAngle {
+    pub deg: f32,
+    pub edge: [[f32; 2]; 2],
+}
+
+/// Why no angle could be estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum AngleFailure {
+    /// The reference rule found fewer than two corners a face edge apart.
+    TooFewCorners { corners: usize },
+    /// The mask has too few pixels to have a shape.
+    EmptyMask,
+}
+
+/// Fold an angle in degrees into [0, 90).
+pub fn fold90(deg: f32) -> f32 {
+    let a = deg.rem_euclid(90.0);
+    if a >= 90.0 {
+        0.0
+    } else {
+        a
+    }
+}
+
+/// Distance between two angles modulo 90 degrees, in [0, 45].
+pub fn error_mod90(a: f32, b: f32) -> f32 {
+    let d = fold90(a - b);
+    d.min(90.0 - d)
+}
+
+/// Estimate with the chosen estimator from an instance's mask and its
+/// Harris candidates; `scratch` is reused between calls.
+pub fn estimate(
+    params: &AngleParams,
+    mask: &Mask,
+    corners: &[Corner],
+    scratch: &mut AngleScratch,
+) -> Result<EdgeAngle, AngleFailure> {
+    match params.estimator {
+        AngleEstimator::Reference => reference_angle(params, corners, scratch),
+        AngleEstimator::MinAreaRect => min_area_rect_angle(mask, scratch),
+    }
+}
+
+/// Working buffers of the estimators.
+#[derive(Debug, Default)]
+pub struct AngleScratch {
+    labels: Vec<usize>,
+    slot: Vec<usize>,
+    blobs: Vec<[f64; 3]>,
+    points: Vec<[f64; 2]>,
+    hull: Vec<[f64; 2]>,
+}
+
+/// The reference's rule, read precisely:
+///
+/// 0. The candidates are several pixels per true corner, so first group
+///    candidates closer than `corner_merge_px` (single linkage) and take each
+///    group's response-weighted centroid as one corner.
+/// 1. The extremes: the corners with the minimum x, maximum x, minimum y and
+///    maximum y. A corner within `extreme_tolerance_px` of an extreme
+///    coordinate belongs to that extreme's group too, so that an
+///    axis-aligned square (two corners share each extreme) yields all four
+///    corners, not one corner and a diagonal. The union of the groups,
+///    without repeats, is the point set.
+/// 2. Every pair of those points and its Euclidean distance.
+/// 3. The pairs sorted by distance, ascending.
+/// 4. The first pair at least `min_edge_px` apart: the shortest pair of
+///    corners is adjacent (an edge is shorter than a diagonal).
+/// 5. That edge's angle with the u axis; the reference's four cases (which
+///    extremes the two points are) only decide the sign, which `atan2` and
+///    folding into [0, 90) settle at once.
+pub fn reference_angle(
+    params: &AngleParams,
+    corners: &[Corner],
+    scratch: &mut AngleScratch,
+) -> Result<EdgeAngle, AngleFailure> {
+    merge_corners(corners, params.corner_merge_px, scratch);
+    let blobs = &scratch.blobs;
+    let too_few = AngleFailure::TooFewCorners {
+        corners: blobs.len(),
+    };
+    if blobs.len() < 2 {
+        return Err(too_few);
+    }
+    let tol = f64::from(params.extreme_tolerance_px);
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for b in blobs {
+        for axis in 0..2 {
+            lo[axis] = lo[axis].min(b[axis]);
+            hi[axis] = hi[axis].max(b[axis]);
+        }
+    }
+    scratch.points.clear();
+    scratch.points.extend(
+        blobs
+            .iter()
+            .filter(|b| (0..2).any(|a| b[a] - lo[a] <= tol || hi[a] - b[a] <= tol))
+            .map(|b| [b[0], b[1]]),
+    );
+    let pts = &scratch.points;
+    let min_edge = f64::from(params.min_edge_px);
+    let mut best: Option<(f64, usize, usize)> = None;
+    for i in 0..pts.len() {
+        for j in i + 1..pts.len() {
+            let d = (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]);
+            if d >= min_edge && best.is_none_or(|(bd, _, _)| d < bd) {
+                best = Some((d, i, j));
+            }
+        }
+    }
+    let (_, i, j) = best.ok_or(too_few)?;
+    Ok(edge_angle(pts[i], pts[j]))
+}
+
+fn edge_angle(a: [f64; 2], b: [f64; 2]) -> EdgeAngle {
+    let deg = (b[1] - a[1]).atan2(b[0] - a[0]).to_degrees() as f32;
+    EdgeAngle {
+        deg: fold90(deg),
+        edge: [a, b].map(|p| [p[0] as f32, p[1] as f32]),
+    }
+}
+
+/// Single-linkage groups of candidates into `scratch.blobs` as
+/// `[x, y, weight]`, response-weighted.
+fn merge_corners(corners: &[Corner], merge_px: f32, scratch: &mut AngleScratch) {
+    let labels = &mut scratch.labels;
+    labels.clear();
+    labels.extend(0..corners.len());
+    fn root(labels: &mut [usize], mut i: usize) -> usize {
+        while labels[i] != i {
+            labels[i] = labels[labels[i]];
+            i = labels[i];
+        }
+        i
+    }
+    let r2 = merge_px * merge_px;
+    for i in 0..corners.len() {
+        for j in i + 1..corners.len() {
+            let (dx, dy) = (
+                corners[i].x as f32 - corners[j].x as f32,
+                corners[i].y as f32 - corners[j].y as f32,
+            );
+            if dx * dx + dy * dy <= r2 {
+                let (a, b) = (root(labels, i), root(labels, j));
+                labels[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    scratch.blobs.clear();
+    let slot = &mut scratch.slot;
+    slot.clear();
+    slot.resize(corners.len(), usize::MAX);
+    for (i, c) in corners.iter().enumerate() {
+        let r = root(labels, i);
+        if slot[r] == usize::MAX {
+            slot[r] = scratch.blobs.len();
+            scratch.blobs.push([0.0; 3]);
+        }
+        let w = f64::from(c.response.max(f32::MIN_POSITIVE));
+        let b = &mut scratch.blobs[slot[r]];
+        b[0] += w * f64::from(c.x);
+        b[1] += w * f64::from(c.y);
+        b[2] += w;
+    }
+    for b in &mut scratch.blobs {
+        b[0] /= b[2];
+        b[1] /= b[2];
+    }
+}
+
+/// The minimum-area rectangle around the mask's pixels (each pixel a unit
+/// square): the convex hull of the pixel corners (Andrew's monotone chain),
+/// then every hull edge's direction as a rectangle side (the optimum has a
+/// side along a hull edge, the rotating-calipers theorem). The angle is
+/// that side's; the returned edge is that side of the rectangle.
+pub fn min_area_rect_angle(
+    mask: &Mask,
+    scratch: &mut AngleScratch,
+) -> Result<EdgeAngle, AngleFailure> {
+    let pts = &mut scratch.points;
+    pts.clear();
+    for s in mask.spans() {
+        let (x0, x1, y) = (f64::from(s.x0), f64::from(s.x1), f64::from(s.y));
+        pts.extend([[x0, y], [x1, y], [x0, y + 1.0], [x1, y + 1.0]]);
+    }
+    if mask.area() < 3 {
+        return Err(AngleFailure::EmptyMask);
+    }
+    convex_hull(pts, &mut scratch.hull);
+    let hull = &scratch.hull;
+    let mut best: Option<(f64, [f64; 2], [f64; 4])> = None;
+    for i in 0..hull.len() {
+        let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if len == 0.0 {
+            continue;
+        }
+        let e = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+        let (mut lo_e, mut hi_e, mut lo_n, mut hi_n) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in hull {
+            let (pe, pn) = (p[0] * e[0] + p[1] * e[1], -p[0] * e[1] + p[1] * e[0]);
+            (lo_e, hi_e, lo_n, hi_n) = (lo_e.min(pe), hi_e.max(pe), lo_n.min(pn), hi_n.max(pn));
+        }
+        let area = (hi_e - lo_e) * (hi_n - lo_n);
+        if best.is_none_or(|(ba, _, _)| area < ba) {
+            best = Some((area, e, [lo_e, hi_e, lo_n, hi_n]));
+        }
+    }
+    let (_, e, [lo_e, hi_e, lo_n, _]) = best.ok_or(AngleFailure::EmptyMask)?;
+    // Back from (along e, along the normal) to image coordinates, shifted by
+    // half a pixel to the pixel-centre convention.
+    let at = |pe: f64, pn: f64| [pe * e[0] - pn * e[1] - 0.5, pe * e[1] + pn * e[0] - 0.5];
+    Ok(edge_angle(at(lo_e, lo_n), at(hi_e, lo_n)))
+}
+
+/// Convex hull of `pts` (sorted in place) into `hull` (Andrew's monotone
+/// chain), without collinear points.
+fn convex_hull(pts: &mut [[f64; 2]], hull: &mut Vec<[f64; 2]>) {
+    pts.sort_by(|a, b| a.partial_cmp(b).expect("finite pixel coordinates"));
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let push = |hull: &mut Vec<[f64; 2]>, floor: usize, p: [f64; 2]| {
+        while hull.len() >= floor + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+        {
+            hull.pop();
+        }
+        hull.push(p);
+    };
+    hull.clear();
+    for &p in pts.iter() {
+        push(hull, 0, p);
+    }
+    // The upper chain may not pop into the lower one.
+    let floor = hull.len() - 1;
+    for &p in pts.iter().rev().skip(1) {
+        push(hull, floor, p);
+    }
+    hull.pop();
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::vision::corners::{assign_to_instances, GrayView, Harris, HarrisParams};
+    use crate::vision::instance::{BBox, CubeClass, Instance};
+
+    /// A rendered test scene: grey image with bright squares on a dark
+    /// background (4 x 4 supersampled edges) and their instances (pixel
+    /// centre inside the square).
+    pub(crate) struct Synthetic {
+        pub width: usize,
+        pub height: usize,
+        pub image: Vec<u8>,
+        pub instances: Vec<Instance>,
+    }
+
+    /// Deterministic pseudo-random value in [-0.5, 0.5) for pixel `(x, y)`.
+    fn jitter(x: usize, y: usize, salt: u32) -> f32 {
+        let h = (x as u32).wrapping_mul(0x9E37_79B1) ^ (y as u32).wrapping_mul(0x85EB_CA77) ^ salt;
+        let h = (h ^ (h >> 15)).wrapping_mul(0x2C1B_3C6D);
+        (h >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+    }
+
+    /// `squares`: (centre u, centre v, side px, angle deg from +u to +v).
+    pub(crate) fn render(
+        width: usize,
+        height: usize,
+        squares: &[(f32, f32, f32, f32)],
+    ) -> Synthetic {
+        render_noisy(width, height, squares, 0.0, 0.0)
+    }
+
+    /// As [`render`], with uniform grey noise of `grey` levels peak to peak
+    /// and the mask's outline moved in or out by up to `outline / 2` px per
+    /// pixel (an imperfect segmentation).
+    pub(crate) fn render_noisy(
+        width: usize,
+        height: usize,
+        squares: &[(f32, f32, f32, f32)],
+        grey: f32,
+        outline: f32,
+    ) -> Synthetic {
+        let inside = |&(cu, cv, side, deg): &(f32, f32, f32, f32), x: f32, y: f32, grow: f32| {
+            let (s, c) = deg.to_radians().sin_cos();
+            let (dx, dy) = (x - cu, y - cv);
+            let (a, b) = (dx * c + dy * s, -dx * s + dy * c);
+            a.abs() <= side / 2.0 + grow && b.abs() <= side / 2.0 + grow
+        };
+        let mut image = vec![0u8; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let mut cover = 0.0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let (px, py) = (
+                            x as f32 - 0.375 + 0.25 * sx as f32,
+                            y as f32 - 0.375 + 0.25 * sy as f32,
+                        );
+                        if squares.iter().any(|q| inside(q, px, py, 0.0)) {
+                            cover += 1.0 / 16.0;
+                        }
+                    }
+                }
+                let noise = grey * jitter(x, y, 1);
+                image[y * width + x] = (40.0 + 160.0 * cover + noise).clamp(0.0, 255.0) as u8;
+            }
+        }
+        let bbox = BBox {
+            x0: 0,
+            y0: 0,
+            x1: width as u32,
+            y1: height as u32,
+        };
+        let instances = squares
+            .iter()
+            .enumerate()
+            .map(|(i, q)| {
+                let mask = Mask::from_fn(bbox, |x, y| {
+                    let grow = outline * jitter(x as usize, y as usize, 2);
+                    inside(q, x as f32, y as f32, grow)
+                });
+                Instance {
+                    id: i as u32,
+                    class: CubeClass::Edge10,
+                    score: 1.0,
+                    bbox: mask.bbox(),
+                    mask,
+                }
+            })
+            .collect();
+        Synthetic {
+            width,
+            height,
+            image,
+            instances,
+        }
+    }
+
+    /// Both estimators on one square: `(reference, min-area)` errors mod 90,
+    /// `None` where the estimator failed.
+    fn errors(side: f32, deg: f32, noisy: bool) -> (Option<f32>, Option<f32>) {
+        let n = (side * 2.0) as usize;
+        let c = n as f32 / 2.0 - 0.3;
+        let (grey, outline) = if noisy { (24.0, 1.5) } else { (0.0, 0.0) };
+        let scene = render_noisy(n, n, &[(c, c + 0.2, side, deg)], grey, outline);
+        let mut harris = Harris::new(HarrisParams::default()).unwrap();
+        harris.response(GrayView::new(scene.width, scene.height, &scene.image).unwrap());
+        let mut cands = Vec::new();
+        harris.candidates(&mut cands);
+        let mut per = Vec::new();
+        assign_to_instances(&cands, &scene.instances, &mut per);
+        let mut scratch = AngleScratch::default();
+        let params = AngleParams::default();
+        let reference = reference_angle(&params, &per[0], &mut scratch).ok();
+        let mask = &scene.instances[0].mask;
+        let min_area = min_area_rect_angle(mask, &mut scratch).ok();
+        let err = |a: Option<EdgeAngle>| a.map(|a| error_mod90(a.deg, deg));
+        (err(reference), err(min_area))
+    }
+
+    #[test]
+    fn folding_and_modular_error() {
+        assert_eq!(fold90(-10.0), 80.0);
+        assert_eq!(fold90(90.0), 0.0);
+        assert_eq!(fold90(185.0), 5.0);
+        assert_eq!(error_mod90(1.0, 89.0), 2.0);
+        assert_eq!(error_mod90(44.0, 0.0), 44.0);
+    }
+
+    #[test]
+    fn min_area_rect_of_an_axis_aligned_block() {
+        let bbox = BBox {
+            x0: 10,
+            y0: 20,
+            x1: 30,
+            y1: 25,
+        };
+        let mut scratch = AngleScratch::default();
+        let a = min_area_rect_angle(&Mask::from_fn(bbox, |_, _| true), &mut scratch).unwrap();
+        assert_eq!(a.deg, 0.0);
+        let empty = Mask::new();
+        assert_eq!(
+            min_area_rect_angle(&empty, &mut scratch),
+            Err(AngleFailure::EmptyMask)
+        );
+    }
+
+    #[test]
+    fn reference_rule_needs_two_corners() {
+        let c = |x, y| Corner {
+            x,
+            y,
+            response: 1.0,
+        };
+        let mut scratch = AngleScratch::default();
+        let params = AngleParams::default();
+        // One corner of three adjacent pixels.
+        let one = [c(10, 10), c(11, 10), c(11, 11)];
+        assert_eq!(
+            reference_angle(&params, &one, &mut scratch),
+            Err(AngleFailure::TooFewCorners { corners: 1 })
+        );
+        // Four corners of a square rotated by atan(1/3) = 18.43 degrees.
+        let sq = [c(10, 0), c(40, 10), c(30, 40), c(0, 30)];
+        for points in [&sq[..], &sq[..3]] {
+            let a = reference_angle(&params, points, &mut scratch).unwrap();
+            assert!((a.deg - 18.434949).abs() < 1e-3, "{}", a.deg);
+        }
+    }
+
+    /// Prints the estimator comparison for notes/plan.md:
+    /// `cargo test --workspace angle_error_table -- --nocapture`.
+    /// "noisy": grey noise of 24 levels peak to peak on the image and the
+    /// mask outline jittered by up to 0.75 px.
+    #[test]
+    fn angle_error_table() {
+        println!("side px | scene | estimator | mean err deg | max err deg | failures (of 90)");
+        for noisy in [false, true] {
+            for side in [24.0f32, 48.0] {
+                let (mut r, mut m) = (Vec::new(), Vec::new());
+                for i in 0..90 {
+                    let (er, em) = errors(side, i as f32 + 0.37, noisy);
+                    r.push(er);
+                    m.push(em);
+                }
+                let scene = if noisy { "noisy" } else { "clean" };
+                for (name, errs) in [("reference", &r), ("min-area", &m)] {
+                    let ok: Vec<f32> = errs.iter().flatten().copied().collect();
+                    let mean = ok.iter().sum::<f32>() / ok.len().max(1) as f32;
+                    let max = ok.iter().copied().fold(0.0, f32::max);
+                    let fails = errs.len() - ok.len();
+                    println!("{side:7} | {scene} | {name:9} | {mean:12.2} | {max:11.2} | {fails}");
+                }
+                let max_m = m
+                    .iter()
+                    .map(|e| e.expect("min-area never fails"))
+                    .fold(0.0, f32::max);
+                assert!(max_m < 3.0, "min-area max error {max_m} at side {side}");
+            }
+        }
+    }
+}

@@ -1,0 +1,494 @@
+//! Stereo rectification with OpenCV's `stereoRectify` conventions, and a
+//! fixed-point remap table built once per calibration.
+//!
+//! [`Rectification::new`] follows OpenCV's algorithm (flags = 0, i.e. without
+//! `CALIB_ZERO_DISPARITY`): each camera is rotated half-way towards the
+//! other, then both so that the baseline is the new x axis; the common focal
+//! length is the smaller vertical focal length, corrected for barrel
+//! distortion; each principal point is put where the image centre lands.
+//! We keep each camera's own horizontal principal point because the rig's
+//! cameras are converged on the bin: with a shared one (zero disparity at
+//! infinity) the bin would be pushed out of both rectified views.
+//! `alpha` is OpenCV's free scaling: 0 keeps only valid pixels, 1 keeps
+//! every source pixel, a negative value keeps the focal length unscaled
+//! (OpenCV's default, -1). We use 0 by default so that no matcher effort
+//! goes into black borders.
+//!
+//! `R1`, `R2` rotate left/right camera coordinates into the rectified
+//! frames, `P1`, `P2` project rectified coordinates (`P2` carries
+//! `Tx * f` in its last column, Tx in mm), and `Q` maps `(u, v, d, 1)` to
+//! homogeneous left rectified coordinates in mm.
+
+use calib::{Camera, StereoRig};
+use nalgebra::{Matrix3, Matrix3x4, Matrix4, Point2, Point3, Rotation3, Vector3};
+
+use super::stereo::{Band, Roi};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RectifyError {
+    #[error("the two cameras differ in size ({0}x{1} and {2}x{3}); rectification needs one size")]
+    SizeMismatch(u32, u32, u32, u32),
+    #[error("the baseline is zero: the calibration's stereo translation must not vanish")]
+    NoBaseline,
+    #[error("the baseline is mostly vertical; this rig must be side by side (|Tx| > |Ty|)")]
+    Vertical,
+    #[error("the working volume is not in front of both rectified cameras")]
+    BehindCamera,
+    #[error("the working volume needs disparities {min:.1}..{max:.1} px; the matcher needs them within 0..65000")]
+    BandOutOfRange { min: f64, max: f64 },
+}
+
+/// The space the matcher must see: the bin, from its floor to its rim.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorkingVolume {
+    /// Floor corners, cell-frame (x, y) in mm.
+    pub corners_xy: Vec<[f64; 2]>,
+    /// Floor and rim heights above the stage, mm.
+    pub floor_z: f64,
+    pub rim_z: f64,
+}
+
+impl WorkingVolume {
+    /// An axis-aligned rectangular bin.
+    pub fn rectangle(centre: [f64; 2], size: [f64; 2], floor_z: f64, rim_z: f64) -> WorkingVolume {
+        let (hx, hy) = (size[0] / 2.0, size[1] / 2.0);
+        let corners_xy = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+            .iter()
+            .map(|&(dx, dy)| [centre[0] + dx, centre[1] + dy])
+            .collect();
+        WorkingVolume {
+            corners_xy,
+            floor_z,
+            rim_z,
+        }
+    }
+
+    /// The volume's corners in left camera coordinates.
+    fn corners<'a>(&'a self, rig: &'a StereoRig) -> impl Iterator<Item = Point3<f64>> + 'a {
+        self.corners_xy.iter().flat_map(move |c| {
+            [self.floor_z, self.rim_z].map(|z| {
+                rig.cell_from_left.inverse_transform_point(&Point3::new(
+                    c[0],
+                    c[1],
+                    rig.stage_z_mm + z,
+                ))
+            })
+        })
+    }
+}
+
+/// The rectifying transforms of a rig, OpenCV style.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rectification {
+    pub width: u32,
+    pub height: u32,
+    pub r1: Matrix3<f64>,
+    pub r2: Matrix3<f64>,
+    pub p1: Matrix3x4<f64>,
+    pub p2: Matrix3x4<f64>,
+    pub q: Matrix4<f64>,
+}
+
+/// Rectified image rectangles of a camera: the largest rectangle of valid
+/// pixels and the bounding box of all pixels (OpenCV's getRectangles).
+struct Rectangles {
+    inner: [f64; 4],
+    outer: [f64; 4],
+}
+
+fn rectangles(cam: &Camera, r: &Matrix3<f64>, f: f64, c: Point2<f64>) -> Rectangles {
+    const N: usize = 9;
+    let (w, h) = (f64::from(cam.width), f64::from(cam.height));
+    let (mut ix0, mut ix1, mut iy0, mut iy1) = (f64::MIN, f64::MAX, f64::MIN, f64::MAX);
+    let (mut ox0, mut ox1, mut oy0, mut oy1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for yi in 0..N {
+        for xi in 0..N {
+            let px = Point2::new(
+                xi as f64 * (w - 1.0) / (N - 1) as f64,
+                yi as f64 * (h - 1.0) / (N - 1) as f64,
+            );
+            let ray = r * cam.ray(px);
+            let p = Point2::new(f * ray.x / ray.z + c.x, f * ray.y / ray.z + c.y);
+            ox0 = ox0.min(p.x);
+            ox1 = ox1.max(p.x);
+            oy0 = oy0.min(p.y);
+            oy1 = oy1.max(p.y);
+            if xi == 0 {
+                ix0 = ix0.max(p.x);
+            }
+            if xi == N - 1 {
+                ix1 = ix1.min(p.x);
+            }
+            if yi == 0 {
+                iy0 = iy0.max(p.y);
+            }
+            if yi == N - 1 {
+                iy1 = iy1.min(p.y);
+            }
+        }
+    }
+    Rectangles {
+        inner: [ix0, iy0, ix1 - ix0, iy1 - iy0],
+        outer: [ox0, oy0, ox1 - ox0, oy1 - oy0],
+    }
+}
+
+impl Rectification {
+    /// Rectify `rig` (see the module docs for `alpha`).
+    pub fn new(rig: &StereoRig, alpha: f64) -> Result<Rectification, RectifyError> {
+        let (l, r) = (&rig.left, &rig.right);
+        if (l.width, l.height) != (r.width, r.height) {
+            return Err(RectifyError::SizeMismatch(
+                l.width, l.height, r.width, r.height,
+            ));
+        }
+        let rot = rig.right_from_left.rotation.to_rotation_matrix();
+        let t = rig.right_from_left.translation.vector;
+        if t.norm() < 1e-9 {
+            return Err(RectifyError::NoBaseline);
+        }
+        // Half of the relative rotation for each camera.
+        let half = Rotation3::from_scaled_axis(rot.scaled_axis() * -0.5);
+        let th = half * t;
+        if th.x.abs() <= th.y.abs() {
+            return Err(RectifyError::Vertical);
+        }
+        // Then rotate the (half-rotated) baseline onto the x axis.
+        let axis = Vector3::new(th.x.signum(), 0.0, 0.0);
+        let w = th.cross(&axis);
+        let w = if w.norm() > 0.0 {
+            w * ((th.x.abs() / th.norm()).acos() / w.norm())
+        } else {
+            w
+        };
+        let align = Rotation3::from_scaled_axis(w);
+        let r1 = (align * half.inverse()).into_inner();
+        let r2 = (align * half).into_inner();
+        let t_new = r2 * t;
+
+        let (nx, ny) = (f64::from(l.width), f64::from(l.height));
+        let mut f = [l, r]
+            .iter()
+            .map(|cam| {
+                let k1 = cam.distortion.k1;
+                let fy = cam.intrinsics.fy;
+                if k1 < 0.0 {
+                    fy * (1.0 + k1 * (nx * nx + ny * ny) / (4.0 * nx * nx))
+                } else {
+                    fy
+                }
+            })
+            .fold(f64::MAX, f64::min);
+        // Principal points: where the image corners' centroid lands.
+        let mut cc = [Point2::origin(); 2];
+        for (k, (cam, rk)) in [(l, &r1), (r, &r2)].into_iter().enumerate() {
+            let mut sum = Vector3::zeros();
+            for i in 0..4 {
+                let px = Point2::new(f64::from(i % 2) * (nx - 1.0), f64::from(i / 2) * (ny - 1.0));
+                let ray = rk * cam.ray(px);
+                sum += Vector3::new(f * ray.x / ray.z, f * ray.y / ray.z, 0.0);
+            }
+            cc[k] = Point2::new(
+                (nx - 1.0) / 2.0 - sum.x / 4.0,
+                (ny - 1.0) / 2.0 - sum.y / 4.0,
+            );
+        }
+        let cy = (cc[0].y + cc[1].y) / 2.0;
+        cc[0].y = cy;
+        cc[1].y = cy;
+
+        if alpha >= 0.0 {
+            let alpha = alpha.min(1.0);
+            let rect = [rectangles(l, &r1, f, cc[0]), rectangles(r, &r2, f, cc[1])];
+            let (mut s0, mut s1) = (f64::MIN, f64::MAX);
+            for (k, re) in rect.iter().enumerate() {
+                let (cx, cy) = (cc[k].x, cc[k].y);
+                let grow = |rc: &[f64; 4]| {
+                    [
+                        cx / (cx - rc[0]),
+                        cy / (cy - rc[1]),
+                        (nx - cx) / (rc[0] + rc[2] - cx),
+                        (ny - cy) / (rc[1] + rc[3] - cy),
+                    ]
+                };
+                s0 = grow(&re.inner).into_iter().fold(s0, f64::max);
+                s1 = grow(&re.outer).into_iter().fold(s1, f64::min);
+            }
+            let s = s0 * (1.0 - alpha) + s1 * alpha;
+            f *= s;
+        }
+
+        let projection = |c: Point2<f64>, tx: f64| {
+            Matrix3x4::new(f, 0.0, c.x, tx, 0.0, f, c.y, 0.0, 0.0, 0.0, 1.0, 0.0)
+        };
+        let p1 = projection(cc[0], 0.0);
+        let p2 = projection(cc[1], t_new.x * f);
+        let q = Matrix4::new(
+            1.0,
+            0.0,
+            0.0,
+            -cc[0].x,
+            0.0,
+            1.0,
+            0.0,
+            -cc[0].y,
+            0.0,
+            0.0,
+            0.0,
+            f,
+            0.0,
+            0.0,
+            -1.0 / t_new.x,
+            (cc[0].x - cc[1].x) / t_new.x,
+        );
+        Ok(Rectification {
+            width: l.width,
+            height: l.height,
+            r1,
+            r2,
+            p1,
+            p2,
+            q,
+        })
+    }
+
+    /// Lower the right principal point by `px` whole pixels, so that every
+    /// disparity grows by `px`. The matcher's output is unsigned, and a
+    /// converged rig sees its convergence point at disparity 0, with the
+    /// bin floor around it; this moves the whole working volume to positive
+    /// disparities at the price of `px` columns at the right image's edge.
+    pub fn shift_disparity(&mut self, px: u16) {
+        let px = f64::from(px);
+        self.p2[(0, 2)] -= px;
+        let tx = self.p2[(0, 3)] / self.focal();
+        self.q[(3, 3)] = (self.p1[(0, 2)] - self.p2[(0, 2)]) / tx;
+    }
+
+    /// Rectified focal length, px.
+    pub fn focal(&self) -> f64 {
+        self.p1[(0, 0)]
+    }
+
+    /// Rectified left pixel and disparity of a point in left camera
+    /// coordinates (mm).
+    pub fn project_left(
+        &self,
+        rig: &StereoRig,
+        p_left: &Point3<f64>,
+    ) -> Option<(Point2<f64>, f64)> {
+        let a = self.r1 * p_left.coords;
+        let b = self.r2 * rig.right_from_left.transform_point(p_left).coords;
+        if a.z <= 1e-9 || b.z <= 1e-9 {
+            return None;
+        }
+        let f = self.focal();
+        let u1 = f * a.x / a.z + self.p1[(0, 2)];
+        let u2 = f * b.x / b.z + self.p2[(0, 2)];
+        Some((Point2::new(u1, f * a.y / a.z + self.p1[(1, 2)]), u1 - u2))
+    }
+
+    /// Shift the disparities (see [`Rectification::shift_disparity`]) so
+    /// that the working volume starts at `margin` px, and return its band
+    /// and ROI (see [`Rectification::working_volume`]).
+    pub fn fit_working_volume(
+        &mut self,
+        rig: &StereoRig,
+        volume: &WorkingVolume,
+        margin: f64,
+    ) -> Result<(Band, Roi), RectifyError> {
+        let (lo, _) = self.disparity_range(rig, volume)?;
+        let shift = (margin - lo).ceil().max(0.0);
+        if shift > 4000.0 {
+            return Err(RectifyError::BandOutOfRange { min: lo, max: lo });
+        }
+        self.shift_disparity(shift as u16);
+        self.working_volume(rig, volume, margin)
+    }
+
+    fn disparity_range(
+        &self,
+        rig: &StereoRig,
+        volume: &WorkingVolume,
+    ) -> Result<(f64, f64), RectifyError> {
+        let mut range = (f64::MAX, f64::MIN);
+        for p in volume.corners(rig) {
+            let (_, d) = self
+                .project_left(rig, &p)
+                .ok_or(RectifyError::BehindCamera)?;
+            range = (range.0.min(d), range.1.max(d));
+        }
+        Ok(range)
+    }
+
+    /// The disparity band and left ROI that cover the working volume,
+    /// widened by `margin` px on every side.
+    pub fn working_volume(
+        &self,
+        rig: &StereoRig,
+        volume: &WorkingVolume,
+        margin: f64,
+    ) -> Result<(Band, Roi), RectifyError> {
+        let (mut dlo, mut dhi) = (f64::MAX, f64::MIN);
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        // A projected box lies inside the hull of its projected corners, and
+        // disparity (an affine function of 1 / depth) peaks at a corner.
+        for p_left in volume.corners(rig) {
+            let (px, d) = self
+                .project_left(rig, &p_left)
+                .ok_or(RectifyError::BehindCamera)?;
+            dlo = dlo.min(d);
+            dhi = dhi.max(d);
+            x0 = x0.min(px.x);
+            x1 = x1.max(px.x);
+            y0 = y0.min(px.y);
+            y1 = y1.max(px.y);
+        }
+        let (dmin, dmax) = ((dlo - margin).floor(), (dhi + margin).ceil() + 1.0);
+        if dmin < 0.0 || dmax > 65000.0 / 16.0 {
+            return Err(RectifyError::BandOutOfRange { min: dlo, max: dhi });
+        }
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        let clamp = |v: f64, hi: f64| v.clamp(0.0, hi) as usize;
+        let roi = Roi {
+            x0: clamp((x0 - margin).floor(), w),
+            y0: clamp((y0 - margin).floor(), h),
+            x1: clamp((x1 + margin).ceil() + 1.0, w),
+            y1: clamp((y1 + margin).ceil() + 1.0, h),
+        };
+        Ok((
+            Band {
+                dmin: dmin as u16,
+                dmax: dmax as u16,
+            },
+            roi,
+        ))
+    }
+
+    /// The remap tables of both cameras.
+    pub fn maps(&self, rig: &StereoRig) -> (RemapTable, RemapTable) {
+        (
+            RemapTable::new(&rig.left, &self.r1, &self.p1),
+            RemapTable::new(&rig.right, &self.r2, &self.p2),
+        )
+    }
+}
+
+/// Bits of the subpixel position in the remap table (1/32 px, as OpenCV).
+const FRAC_BITS: u32 = 5;
+const ONE: u32 = 1 << FRAC_BITS;
+
+/// One rectified pixel: the top-left source pixel of its 2 x 2
+/// neighbourhood and the bilinear weights, which sum to 1024.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Tap {
+    src: u32,
+    weights: [u16; 4],
+}
+
+/// A precomputed rectification of one camera: per frame, a table walk in
+/// integers.
+#[derive(Clone, Debug)]
+pub struct RemapTable {
+    width: usize,
+    height: usize,
+    taps: Vec<Tap>,
+}
+
+/// Marks a rectified pixel whose source lies outside the image.
+const OUTSIDE: u32 = u32::MAX;
+
+impl RemapTable {
+    /// `r` rotates camera coordinates into the rectified frame, `p` is the
+    /// rectified projection (only its left 3 x 3 part is used).
+    pub fn new(cam: &Camera, r: &Matrix3<f64>, p: &Matrix3x4<f64>) -> RemapTable {
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let kinv = p
+            .fixed_view::<3, 3>(0, 0)
+            .into_owned()
+            .try_inverse()
+            .expect("rectified camera matrix is invertible");
+        let back = r.transpose() * kinv;
+        let mut taps = Vec::with_capacity(w * h);
+        for v in 0..h {
+            for u in 0..w {
+                let ray = back * Vector3::new(u as f64, v as f64, 1.0);
+                let src = if ray.z > 0.0 {
+                    cam.project(&Point3::from(ray))
+                } else {
+                    None
+                };
+                taps.push(match src {
+                    Some(s)
+                        if s.x >= 0.0
+                            && s.y >= 0.0
+                            && s.x <= (w - 1) as f64
+                            && s.y <= (h - 1) as f64
+                            && w > 1
+                            && h > 1 =>
+                    {
+                        let fx = (s.x * f64::from(ONE)).round() as u32;
+                        let fy = (s.y * f64::from(ONE)).round() as u32;
+                        // Keep the 2 x 2 neighbourhood inside: on the last
+                        // column or row step back one pixel, full weight.
+                        let x0 = (fx >> FRAC_BITS).min(w as u32 - 2);
+                        let y0 = (fy >> FRAC_BITS).min(h as u32 - 2);
+                        let (ax, ay) = (fx - (x0 << FRAC_BITS), fy - (y0 << FRAC_BITS));
+                        let weights = [
+                            ((ONE - ax) * (ONE - ay)) as u16,
+                            (ax * (ONE - ay)) as u16,
+                            ((ONE - ax) * ay) as u16,
+                            (ax * ay) as u16,
+                        ];
+                        Tap {
+                            src: y0 * w as u32 + x0,
+                            weights,
+                        }
+                    }
+                    _ => Tap {
+                        src: OUTSIDE,
+                        weights: [0; 4],
+                    },
+                });
+            }
+        }
+        RemapTable {
+            width: w,
+            height: h,
+            taps,
+        }
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Rectify one grey image into `dst` (0 where the source is outside).
+    pub fn apply(&self, src: &[u8], dst: &mut [u8]) {
+        let n = self.width * self.height;
+        assert!(
+            src.len() == n && dst.len() == n,
+            "image size does not match the remap table"
+        );
+        let w = self.width;
+        for (out, tap) in dst.iter_mut().zip(&self.taps) {
+            *out = if tap.src == OUTSIDE {
+                0
+            } else {
+                let s = tap.src as usize;
+                let [a, b, c, d] = tap.weights.map(u32::from);
+                let v = a * u32::from(src[s])
+                    + b * u32::from(src[s + 1])
+                    + c * u32::from(src[s + w])
+                    + d * u32::from(src[s + w + 1]);
+                ((v + (ONE * ONE) / 2) >> (2 * FRAC_BITS)) as u8
+            };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

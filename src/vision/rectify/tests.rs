@@ -1,0 +1,185 @@
+use super::*;
+use calib::{Distortion, Intrinsics, Transform};
+use nalgebra::Isometry3;
+use serde_json::Value;
+
+const FIXTURE: &str = include_str!("../../../bench/fixtures/rectify_opencv.json");
+
+fn matrix(v: &Value) -> Vec<Vec<f64>> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|row| {
+            row.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        })
+        .collect()
+}
+
+fn camera(fix: &Value, k: &str, d: &str) -> Camera {
+    let k = matrix(&fix[k]);
+    let d: Vec<f64> = fix[d]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    Camera {
+        width: fix["width"].as_u64().unwrap() as u32,
+        height: fix["height"].as_u64().unwrap() as u32,
+        intrinsics: Intrinsics {
+            fx: k[0][0],
+            fy: k[1][1],
+            cx: k[0][2],
+            cy: k[1][2],
+        },
+        distortion: Distortion {
+            k1: d[0],
+            k2: d[1],
+            p1: d[2],
+            p2: d[3],
+            k3: d[4],
+        },
+    }
+}
+
+fn fixture_rig() -> (StereoRig, Value) {
+    let fix: Value = serde_json::from_str(FIXTURE).unwrap();
+    let r = matrix(&fix["r"]);
+    let t: Vec<f64> = fix["t"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let stereo = Transform {
+        rotation: [
+            [r[0][0], r[0][1], r[0][2]],
+            [r[1][0], r[1][1], r[1][2]],
+            [r[2][0], r[2][1], r[2][2]],
+        ],
+        translation_mm: [t[0], t[1], t[2]],
+    };
+    let rig = StereoRig {
+        left: camera(&fix, "k1", "d1"),
+        right: camera(&fix, "k2", "d2"),
+        right_from_left: stereo.isometry().unwrap(),
+        // Looking straight down from 300 mm above the stage.
+        cell_from_left: Isometry3::new(
+            Vector3::new(0.0, 0.0, 300.0),
+            Vector3::new(std::f64::consts::PI, 0.0, 0.0),
+        ),
+        stage_z_mm: 0.0,
+    };
+    (rig, fix)
+}
+
+fn assert_close(ours: &[f64], theirs: &[Vec<f64>], tol: f64, what: &str) {
+    let flat: Vec<f64> = theirs.iter().flatten().copied().collect();
+    assert_eq!(ours.len(), flat.len());
+    for (i, (a, b)) in ours.iter().zip(&flat).enumerate() {
+        assert!(
+            (a - b).abs() <= tol * (1.0 + b.abs()),
+            "{what}[{i}]: ours {a}, OpenCV {b}"
+        );
+    }
+}
+
+fn row_major<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec<f64> {
+    (0..R)
+        .flat_map(|r| (0..C).map(move |c| m[(r, c)]))
+        .collect()
+}
+
+#[test]
+fn matches_opencv_stereo_rectify() {
+    let (rig, fix) = fixture_rig();
+    for case in fix["cases"].as_array().unwrap() {
+        let alpha = case["alpha"].as_f64().unwrap();
+        let rect = Rectification::new(&rig, alpha).unwrap();
+        assert_close(&row_major(&rect.r1), &matrix(&case["r1"]), 1e-9, "R1");
+        assert_close(&row_major(&rect.r2), &matrix(&case["r2"]), 1e-9, "R2");
+        // OpenCV undistorts with 5 iterations, we converge fully.
+        assert_close(&row_major(&rect.p1), &matrix(&case["p1"]), 1e-5, "P1");
+        assert_close(&row_major(&rect.p2), &matrix(&case["p2"]), 1e-5, "P2");
+        assert_close(&row_major(&rect.q), &matrix(&case["q"]), 1e-5, "Q");
+    }
+}
+
+#[test]
+fn rectified_rows_agree_and_the_volume_is_in_the_band() {
+    let (rig, _) = fixture_rig();
+    let mut rect = Rectification::new(&rig, 0.0).unwrap();
+    let volume = WorkingVolume::rectangle([0.0, 0.0], [120.0, 100.0], 0.0, 20.0);
+    let (band, roi) = rect.fit_working_volume(&rig, &volume, 4.0).unwrap();
+    assert_eq!(band.dmin, 4);
+    for &(x, y, z) in &[(10.0, -20.0, 5.0), (-50.0, 40.0, 18.0), (55.0, 45.0, 0.5)] {
+        let p_left = rig
+            .cell_from_left
+            .inverse_transform_point(&Point3::new(x, y, z));
+        let (pl, d) = rect.project_left(&rig, &p_left).unwrap();
+        // The same point through the right rectified camera: same row.
+        let b = rect.r2 * rig.right_from_left.transform_point(&p_left).coords;
+        let f = rect.focal();
+        let (ur, vr) = (
+            f * b.x / b.z + rect.p2[(0, 2)],
+            f * b.y / b.z + rect.p2[(1, 2)],
+        );
+        assert!((vr - pl.y).abs() < 1e-9);
+        assert!((pl.x - ur - d).abs() < 1e-9);
+        assert!(
+            d >= f64::from(band.dmin) && d < f64::from(band.dmax),
+            "{d} outside {band:?}"
+        );
+        assert!(
+            pl.x >= roi.x0 as f64
+                && pl.x < roi.x1 as f64
+                && pl.y >= roi.y0 as f64
+                && pl.y < roi.y1 as f64
+        );
+        // Q takes (u, v, d) back to the point.
+        let h = rect.q * nalgebra::Vector4::new(pl.x, pl.y, d, 1.0);
+        let back = rect.r1.transpose() * Vector3::new(h.x / h.w, h.y / h.w, h.z / h.w);
+        assert!((back - p_left.coords).norm() < 1e-6, "{back} vs {p_left}");
+    }
+}
+
+#[test]
+fn the_remap_table_moves_a_dot_to_its_rectified_place() {
+    let (rig, _) = fixture_rig();
+    let rect = Rectification::new(&rig, 0.0).unwrap();
+    let (left_map, _) = rect.maps(&rig);
+    let p_left = rig
+        .cell_from_left
+        .inverse_transform_point(&Point3::new(12.0, -8.0, 3.0));
+    let raw = rig.left.project(&p_left).unwrap();
+    let (w, h) = (rig.left.width as usize, rig.left.height as usize);
+    let mut src = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let r2 = (x as f64 - raw.x).powi(2) + (y as f64 - raw.y).powi(2);
+            src[y * w + x] = (250.0 * (-r2 / 8.0).exp()) as u8;
+        }
+    }
+    let mut dst = vec![0u8; w * h];
+    left_map.apply(&src, &mut dst);
+    let (mut sx, mut sy, mut sum) = (0.0, 0.0, 0.0);
+    for y in 0..h {
+        for x in 0..w {
+            let v = f64::from(dst[y * w + x]);
+            sx += v * x as f64;
+            sy += v * y as f64;
+            sum += v;
+        }
+    }
+    let (pl, _) = rect.project_left(&rig, &p_left).unwrap();
+    assert!(
+        (sx / sum - pl.x).abs() < 0.2 && (sy / sum - pl.y).abs() < 0.2,
+        "{} {} vs {pl}",
+        sx / sum,
+        sy / sum
+    );
+}

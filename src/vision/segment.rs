@@ -1,0 +1,590 @@
+//! Instance segmentation of the workpieces' visible top faces in the left
+//! image, with the small network in `models/` run by tract on one core.
+//!
+//! The network sees the region of interest scaled to its fixed input size and
+//! answers, per cell of a half-resolution grid, two logits: "face" (the cell
+//! lies on a top face) and "core" (it lies in the eroded centre of one). Cores
+//! of touching faces are kept apart by the erosion, so each connected core is
+//! one instance; the face cells are then given to the nearest core by a
+//! breadth-first growth, and the grid labels are mapped back to image pixels.
+//! Everything per frame runs in buffers allocated when the model is loaded.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use tract_onnx::prelude::*;
+
+use super::instance::{BBox, CubeClass, Instance, Mask};
+
+/// What can go wrong loading the model or segmenting a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    #[error("cannot load segmentation model {path}: {message}")]
+    Load { path: PathBuf, message: String },
+    #[error("segmentation model {path}: {message}")]
+    Model { path: PathBuf, message: String },
+    #[error("image buffer holds {got} bytes, but {width}x{height} needs {want}")]
+    ImageBuffer {
+        got: usize,
+        want: usize,
+        width: u32,
+        height: u32,
+    },
+    #[error("region of interest {roi:?} does not lie inside the {width}x{height} image")]
+    Roi { roi: Roi, width: u32, height: u32 },
+    #[error("invalid segmentation setting: {0}")]
+    Config(String),
+    #[error("segmentation inference failed: {0}")]
+    Run(String),
+}
+
+/// A rectangle of image pixels: `x..x+width`, `y..y+height`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Roi {
+    pub x: u32,
+    pub y: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Post-processing settings. Thresholds are probabilities.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentConfig {
+    /// Region of the image the network looks at; `None` is the whole image.
+    pub roi: Option<Roi>,
+    /// A grid cell is on a top face above this probability.
+    pub face_threshold: f32,
+    /// A grid cell is in a face's core above this probability.
+    pub core_threshold: f32,
+    /// Cores of fewer grid cells are noise, not instances (at least 2).
+    pub min_core_cells: u32,
+    /// Instances whose mean face probability is below this are dropped.
+    pub min_score: f32,
+    /// A face whose square root of area (image pixels) reaches this is a
+    /// 10 mm cube, below it a 5 mm one: the geometric mean of the two sizes
+    /// seen from the cameras' height (about 45 and 22 px).
+    pub split_side_px: f32,
+}
+
+impl Default for SegmentConfig {
+    fn default() -> Self {
+        Self {
+            roi: None,
+            face_threshold: 0.5,
+            core_threshold: 0.5,
+            min_core_cells: 2,
+            min_score: 0.5,
+            split_side_px: 32.0,
+        }
+    }
+}
+
+impl SegmentConfig {
+    fn validate(&self) -> Result<(), SegmentError> {
+        let prob = |name: &str, p: f32| {
+            if p > 0.0 && p < 1.0 {
+                Ok(())
+            } else {
+                Err(SegmentError::Config(format!(
+                    "{name} = {p} must lie strictly between 0 and 1"
+                )))
+            }
+        };
+        prob("face_threshold", self.face_threshold)?;
+        prob("core_threshold", self.core_threshold)?;
+        if !(0.0..1.0).contains(&self.min_score) {
+            return Err(SegmentError::Config(format!(
+                "min_score = {} must lie in 0..1",
+                self.min_score
+            )));
+        }
+        // Two cells per seed keep the instance count below u16::MAX.
+        if self.min_core_cells < 2 {
+            return Err(SegmentError::Config(format!(
+                "min_core_cells = {} must be at least 2",
+                self.min_core_cells
+            )));
+        }
+        if self.split_side_px.is_nan() || self.split_side_px <= 0.0 {
+            return Err(SegmentError::Config(format!(
+                "split_side_px = {} must be positive",
+                self.split_side_px
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Where the time of the last frame went, for the stage budget and the
+/// benchmark.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SegmentTimes {
+    /// Crop and scale into the network's input.
+    pub pre: Duration,
+    /// The network in tract.
+    pub network: Duration,
+    /// Seeds, growth, labels and masks.
+    pub post: Duration,
+}
+
+/// The result of one frame, borrowed from the segmenter's buffers.
+#[derive(Debug)]
+pub struct Segmentation<'a> {
+    /// Numbered 1..n, in the order of `labels`.
+    pub instances: &'a [Instance],
+    /// Instance id per image pixel (0 = background), row-major,
+    /// `width * height`.
+    pub labels: &'a [u16],
+    pub width: u32,
+    pub height: u32,
+}
+
+const FACE: usize = 0;
+const CORE: usize = 1;
+const NO_SEED: u16 = 0;
+
+/// Per-instance sums while an instance is being built.
+#[derive(Debug, Clone, Copy, Default)]
+struct Tally {
+    cells: u32,
+    prob_sum: f32,
+    keep_as: u16,
+    area: u32,
+    x0: u32,
+    y0: u32,
+    x1: u32,
+    y1: u32,
+}
+
+/// The loaded, optimised network and every buffer a frame needs.
+pub struct Segmenter {
+    config: SegmentConfig,
+    state: TypedSimpleState,
+    input: Arc<Tensor>,
+    in_w: usize,
+    in_h: usize,
+    out_w: usize,
+    out_h: usize,
+    image_w: u32,
+    image_h: u32,
+    roi: Roi,
+    // Bilinear source taps per input column / row (cv2 INTER_LINEAR rule, so
+    // that training and inference scale identically).
+    col_taps: Vec<(u32, u32, f32)>,
+    row_taps: Vec<(u32, u32, f32)>,
+    // Grid cell per ROI column / row, for mapping labels back to pixels.
+    col_cell: Vec<u32>,
+    row_cell: Vec<u32>,
+    grid: Vec<u16>,
+    queue: VecDeque<u32>,
+    tallies: Vec<Tally>,
+    // A pool: `instances[..n_instances]` is the current frame; entries past
+    // it keep their mask allocations for later frames.
+    instances: Vec<Instance>,
+    n_instances: usize,
+    labels: Vec<u16>,
+    times: SegmentTimes,
+}
+
+impl Segmenter {
+    /// Loads and optimises the model once, for frames of `image_w` x
+    /// `image_h` pixels.
+    pub fn load(
+        path: &Path,
+        config: SegmentConfig,
+        image_w: u32,
+        image_h: u32,
+    ) -> Result<Self, SegmentError> {
+        config.validate()?;
+        let load_err = |e: TractError| SegmentError::Load {
+            path: path.to_owned(),
+            message: format!("{e:#}"),
+        };
+        let model_err = |message: String| SegmentError::Model {
+            path: path.to_owned(),
+            message,
+        };
+        let plan = tract_onnx::onnx()
+            .model_for_path(path)
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(load_err)?;
+        let shape_of = |fact: TractResult<&TypedFact>, what: &str| -> Result<Vec<usize>, _> {
+            let fact = fact.map_err(|e| model_err(format!("no {what}: {e}")))?;
+            fact.shape
+                .as_concrete()
+                .map(|s| s.to_vec())
+                .ok_or_else(|| model_err(format!("{what} shape {:?} is not fixed", fact.shape)))
+        };
+        let in_shape = shape_of(plan.model().input_fact(0), "input")?;
+        let out_shape = shape_of(plan.model().output_fact(0), "output")?;
+        let [1, 1, in_h, in_w] = in_shape[..] else {
+            return Err(model_err(format!(
+                "input shape {in_shape:?} is not 1x1xHxW (one grayscale image)"
+            )));
+        };
+        let [1, 2, out_h, out_w] = out_shape[..] else {
+            return Err(model_err(format!(
+                "output shape {out_shape:?} is not 1x2xHxW (face and core logits)"
+            )));
+        };
+        let roi = config.roi.unwrap_or(Roi {
+            x: 0,
+            y: 0,
+            width: image_w,
+            height: image_h,
+        });
+        let inside = roi.width > 0
+            && roi.height > 0
+            && u64::from(roi.x) + u64::from(roi.width) <= u64::from(image_w)
+            && u64::from(roi.y) + u64::from(roi.height) <= u64::from(image_h);
+        if !inside {
+            return Err(SegmentError::Roi {
+                roi,
+                width: image_w,
+                height: image_h,
+            });
+        }
+        let state = plan
+            .spawn()
+            .map_err(|e| model_err(format!("cannot start a session: {e:#}")))?;
+        let cells = out_w * out_h;
+        Ok(Self {
+            state,
+            input: Arc::new(Tensor::zero::<f32>(&[1, 1, in_h, in_w]).map_err(load_err)?),
+            in_w,
+            in_h,
+            out_w,
+            out_h,
+            image_w,
+            image_h,
+            col_taps: bilinear_taps(roi.x, roi.width, in_w),
+            row_taps: bilinear_taps(roi.y, roi.height, in_h),
+            col_cell: nearest_cells(roi.width, out_w),
+            row_cell: nearest_cells(roi.height, out_h),
+            roi,
+            grid: vec![NO_SEED; cells],
+            queue: VecDeque::with_capacity(cells),
+            tallies: Vec::with_capacity(1024),
+            instances: Vec::with_capacity(1024),
+            n_instances: 0,
+            times: SegmentTimes::default(),
+            labels: vec![0; image_w as usize * image_h as usize],
+            config,
+        })
+    }
+
+    /// The network's fixed input size, width by height.
+    pub fn input_size(&self) -> (usize, usize) {
+        (self.in_w, self.in_h)
+    }
+
+    /// Where the time of the last [`Segmenter::segment`] call went.
+    pub fn last_times(&self) -> SegmentTimes {
+        self.times
+    }
+
+    /// Segments one 8-bit grayscale frame (row-major, no padding).
+    pub fn segment(&mut self, pixels: &[u8]) -> Result<Segmentation<'_>, SegmentError> {
+        let want = self.image_w as usize * self.image_h as usize;
+        if pixels.len() != want {
+            return Err(SegmentError::ImageBuffer {
+                got: pixels.len(),
+                want,
+                width: self.image_w,
+                height: self.image_h,
+            });
+        }
+        let t0 = Instant::now();
+        self.fill_input(pixels);
+        let t1 = Instant::now();
+        // The session gets a shared handle on the input tensor and drops it
+        // after the run, so the next frame refills the same allocation.
+        let outputs = self
+            .state
+            .run(tvec![TValue::from_const(self.input.clone())])
+            .map_err(|e| SegmentError::Run(format!("{e:#}")))?;
+        let t2 = Instant::now();
+        let view = outputs[0]
+            .try_as_plain_ram()
+            .map_err(|e| SegmentError::Run(format!("output is not readable: {e:#}")))?;
+        let logits = view
+            .as_slice::<f32>()
+            .map_err(|e| SegmentError::Run(format!("output is not f32: {e:#}")))?;
+        self.label_grid(logits);
+        self.paint_labels();
+        self.times = SegmentTimes {
+            pre: t1 - t0,
+            network: t2 - t1,
+            post: t2.elapsed(),
+        };
+        Ok(Segmentation {
+            instances: &self.instances[..self.n_instances],
+            labels: &self.labels,
+            width: self.image_w,
+            height: self.image_h,
+        })
+    }
+
+    fn fill_input(&mut self, pixels: &[u8]) {
+        let input = Arc::make_mut(&mut self.input);
+        let mut view = input
+            .try_as_plain_ram_mut()
+            .expect("the input tensor is allocated in plain memory");
+        let data = view
+            .as_slice_mut::<f32>()
+            .expect("the input tensor is allocated as f32");
+        let stride = self.image_w as usize;
+        for (row, &(y0, y1, fy)) in data.chunks_exact_mut(self.in_w).zip(&self.row_taps) {
+            let top = &pixels[y0 as usize * stride..][..stride];
+            let bottom = &pixels[y1 as usize * stride..][..stride];
+            for (out, &(x0, x1, fx)) in row.iter_mut().zip(&self.col_taps) {
+                let (x0, x1) = (x0 as usize, x1 as usize);
+                let t = f32::from(top[x0]) * (1.0 - fx) + f32::from(top[x1]) * fx;
+                let b = f32::from(bottom[x0]) * (1.0 - fx) + f32::from(bottom[x1]) * fx;
+                *out = (t * (1.0 - fy) + b * fy) * (1.0 / 255.0);
+            }
+        }
+    }
+
+    /// Seeds from connected cores, growth over face cells, per-instance
+    /// score; fills `grid` with kept instance ids.
+    fn label_grid(&mut self, logits: &[f32]) {
+        let cells = self.out_w * self.out_h;
+        let face = &logits[FACE * cells..][..cells];
+        let core = &logits[CORE * cells..][..cells];
+        let face_logit = logit(self.config.face_threshold);
+        let core_logit = logit(self.config.core_threshold);
+        let (w, h) = (self.out_w, self.out_h);
+        let grid = &mut self.grid;
+        let queue = &mut self.queue;
+        let tallies = &mut self.tallies;
+        grid.fill(NO_SEED);
+        queue.clear();
+        tallies.clear();
+        // tallies[0] stands for the background so that ids index directly.
+        tallies.push(Tally::default());
+
+        // 1. Connected cores (4-neighbour) become seeds; the cells of each
+        //    component sit contiguously in `queue`, so a too-small one is
+        //    undone in place.
+        for start in 0..cells {
+            if grid[start] != NO_SEED || core[start] <= core_logit || face[start] <= face_logit {
+                continue;
+            }
+            let id = tallies.len() as u16;
+            let first = queue.len();
+            grid[start] = id;
+            queue.push_back(start as u32);
+            let mut next = first;
+            while next < queue.len() {
+                let cell = queue[next] as usize;
+                next += 1;
+                for n in neighbours(cell, w, h).into_iter().flatten() {
+                    if grid[n] == NO_SEED && core[n] > core_logit && face[n] > face_logit {
+                        grid[n] = id;
+                        queue.push_back(n as u32);
+                    }
+                }
+            }
+            if (queue.len() - first) < self.config.min_core_cells as usize {
+                for cell in queue.drain(first..) {
+                    grid[cell as usize] = NO_SEED;
+                }
+            } else {
+                tallies.push(Tally::default());
+            }
+        }
+
+        // 2. Grow all seeds at once over face cells: each face cell joins the
+        //    seed that reaches it first, i.e. the nearest along the face.
+        while let Some(cell) = queue.pop_front() {
+            let cell = cell as usize;
+            let id = grid[cell];
+            let t = &mut tallies[id as usize];
+            t.cells += 1;
+            t.prob_sum += sigmoid(face[cell]);
+            for n in neighbours(cell, w, h).into_iter().flatten() {
+                if grid[n] == NO_SEED && face[n] > face_logit {
+                    grid[n] = id;
+                    queue.push_back(n as u32);
+                }
+            }
+        }
+
+        // 3. Keep confident instances, renumbered 1..n.
+        let mut kept = 0u16;
+        for t in tallies.iter_mut().skip(1) {
+            if t.prob_sum / t.cells as f32 >= self.config.min_score {
+                kept += 1;
+                t.keep_as = kept;
+            }
+        }
+        for g in grid.iter_mut() {
+            *g = tallies[*g as usize].keep_as;
+        }
+    }
+
+    /// Maps grid labels to image pixels (nearest cell) and measures each
+    /// instance in pixels.
+    fn paint_labels(&mut self) {
+        self.labels.fill(0);
+        let n_kept = self.tallies.iter().map(|t| t.keep_as).max().unwrap_or(0) as usize;
+        // Move each kept instance's tally down to its new id (never above
+        // its old one, so no tally is overwritten before it is moved).
+        let scores = &mut self.tallies;
+        for old in 1..scores.len() {
+            let new = scores[old].keep_as as usize;
+            if new != 0 {
+                let t = scores[old];
+                scores[new] = Tally {
+                    area: 0,
+                    x0: u32::MAX,
+                    y0: u32::MAX,
+                    x1: 0,
+                    y1: 0,
+                    ..t
+                };
+            }
+        }
+        scores.truncate(n_kept + 1);
+        let stride = self.image_w as usize;
+        for (ry, &cy) in self.row_cell.iter().enumerate() {
+            let y = self.roi.y + ry as u32;
+            let grid_row = &self.grid[cy as usize * self.out_w..][..self.out_w];
+            let row = &mut self.labels[y as usize * stride + self.roi.x as usize..]
+                [..self.roi.width as usize];
+            for (rx, (px, &cx)) in row.iter_mut().zip(&self.col_cell).enumerate() {
+                let id = grid_row[cx as usize];
+                if id == 0 {
+                    continue;
+                }
+                *px = id;
+                let x = self.roi.x + rx as u32;
+                let t = &mut scores[id as usize];
+                t.area += 1;
+                t.x0 = t.x0.min(x);
+                t.y0 = t.y0.min(y);
+                t.x1 = t.x1.max(x + 1);
+                t.y1 = t.y1.max(y + 1);
+            }
+        }
+        self.n_instances = scores.len() - 1;
+        for (id, t) in scores.iter().enumerate().skip(1) {
+            let bbox = BBox {
+                x0: t.x0,
+                y0: t.y0,
+                x1: t.x1,
+                y1: t.y1,
+            };
+            let class = if (t.area as f32).sqrt() >= self.config.split_side_px {
+                CubeClass::Edge10
+            } else {
+                CubeClass::Edge5
+            };
+            if self.instances.len() < id {
+                self.instances.push(Instance {
+                    id: 0,
+                    class,
+                    score: 0.0,
+                    bbox,
+                    mask: Mask::new(),
+                });
+            }
+            let inst = &mut self.instances[id - 1];
+            inst.id = id as u32;
+            inst.class = class;
+            inst.score = t.prob_sum / t.cells as f32;
+            inst.bbox = bbox;
+            let labels = &self.labels;
+            inst.mask.refill(bbox, |x, y| {
+                labels[y as usize * stride + x as usize] == id as u16
+            });
+        }
+    }
+}
+
+/// Source taps for scaling `len` pixels starting at `start` to `out` samples,
+/// with pixel centres aligned as cv2.resize INTER_LINEAR does.
+fn bilinear_taps(start: u32, len: u32, out: usize) -> Vec<(u32, u32, f32)> {
+    let scale = len as f32 / out as f32;
+    (0..out)
+        .map(|i| {
+            let s = ((i as f32 + 0.5) * scale - 0.5).max(0.0);
+            let i0 = (s.floor() as u32).min(len - 1);
+            let i1 = (i0 + 1).min(len - 1);
+            let f = if i0 == len - 1 { 0.0 } else { s - i0 as f32 };
+            (start + i0, start + i1, f)
+        })
+        .collect()
+}
+
+/// The grid cell whose area covers each of `len` pixels.
+fn nearest_cells(len: u32, cells: usize) -> Vec<u32> {
+    (0..len)
+        .map(|i| ((u64::from(i) * cells as u64) / u64::from(len)) as u32)
+        .collect()
+}
+
+fn neighbours(cell: usize, w: usize, h: usize) -> [Option<usize>; 4] {
+    let (x, y) = (cell % w, cell / w);
+    [
+        (x > 0).then(|| cell - 1),
+        (x + 1 < w).then(|| cell + 1),
+        (y > 0).then(|| cell - w),
+        (y + 1 < h).then(|| cell + w),
+    ]
+}
+
+fn logit(p: f32) -> f32 {
+    (p / (1.0 - p)).ln()
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn taps_match_cv2_half_scale() {
+        // cv2.resize to half size samples between each pixel pair.
+        let taps = bilinear_taps(10, 8, 4);
+        assert_eq!(taps[0], (10, 11, 0.5));
+        assert_eq!(taps[3], (16, 17, 0.5));
+    }
+
+    #[test]
+    fn taps_clamp_at_the_edges() {
+        let taps = bilinear_taps(0, 4, 8);
+        assert_eq!(taps[0], (0, 1, 0.0));
+        assert_eq!(taps[7], (3, 3, 0.0));
+    }
+
+    #[test]
+    fn nearest_cells_cover_the_grid_evenly() {
+        assert_eq!(nearest_cells(6, 3), vec![0, 0, 1, 1, 2, 2]);
+    }
+
+    #[test]
+    fn config_rejects_bad_thresholds() {
+        let bad = SegmentConfig {
+            face_threshold: 1.0,
+            ..SegmentConfig::default()
+        };
+        assert!(
+            matches!(bad.validate(), Err(SegmentError::Config(m)) if m.contains("face_threshold"))
+        );
+        let bad = SegmentConfig {
+            min_core_cells: 1,
+            ..SegmentConfig::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+}

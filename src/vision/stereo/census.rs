@@ -1,0 +1,152 @@
+//! The census transform: per pixel, one bit per neighbour in a 9 x 7 window,
+//! set where the neighbour is darker than the centre.
+//!
+//! Why 9 x 7: it is the largest full window whose 62 bits fit one `u64`, so
+//! the Hamming cost is one xor and one popcount per disparity (AVX-512 does
+//! eight at a time with `vpopcntq`). A full census keeps every comparison,
+//! which matches better on the rig's weakly textured resin faces than a
+//! centre-symmetric or sparse census of the same size; the window is wider
+//! than tall because matching runs along rows. Census only compares grey
+//! levels, so a gain or exposure difference between the two cameras does
+//! not change the cost.
+//!
+//! Pixels closer than the half window to the image border get code 0.
+
+/// Half window width and height.
+pub const HALF_W: usize = 4;
+pub const HALF_H: usize = 3;
+
+/// Largest Hamming distance between two codes (the 62 bits).
+pub const BITS: u16 = ((2 * HALF_W + 1) * (2 * HALF_H + 1) - 1) as u16;
+
+/// Offsets (dx, dy) of the compared neighbours, in bit order.
+const OFFSETS: [(isize, isize); BITS as usize] = {
+    let mut table = [(0, 0); BITS as usize];
+    let mut n = 0;
+    let mut dy = -(HALF_H as isize);
+    while dy <= HALF_H as isize {
+        let mut dx = -(HALF_W as isize);
+        while dx <= HALF_W as isize {
+            if dx != 0 || dy != 0 {
+                table[n] = (dx, dy);
+                n += 1;
+            }
+            dx += 1;
+        }
+        dy += 1;
+    }
+    table
+};
+
+/// Census of one image row `y` into `out` (`width` codes). The bits are
+/// built in 8 byte planes, one comparison per lane, a loop shape that the
+/// compiler vectorises over x; the planes are then joined into `u64`s.
+///
+/// `planes` is scratch space of at least `8 * width` bytes.
+#[inline(always)]
+fn census_row_generic(
+    image: &[u8],
+    width: usize,
+    height: usize,
+    y: usize,
+    planes: &mut [u8],
+    out: &mut [u64],
+) {
+    let out = &mut out[..width];
+    out.fill(0);
+    if y < HALF_H || y + HALF_H >= height || width <= 2 * HALF_W {
+        return;
+    }
+    let inner = width - 2 * HALF_W;
+    let centre = &image[y * width + HALF_W..y * width + HALF_W + inner];
+    for (plane_index, group) in OFFSETS.chunks(8).enumerate() {
+        let plane = &mut planes[plane_index * width..plane_index * width + inner];
+        plane.fill(0);
+        for (bit, &(dx, dy)) in group.iter().enumerate() {
+            let start = ((y as isize + dy) * width as isize + HALF_W as isize + dx) as usize;
+            let neighbour = &image[start..start + inner];
+            for ((p, &n), &c) in plane.iter_mut().zip(neighbour).zip(centre) {
+                *p |= u8::from(n < c) << bit;
+            }
+        }
+    }
+    let plane_count = OFFSETS.len().div_ceil(8);
+    for (i, code) in out[HALF_W..HALF_W + inner].iter_mut().enumerate() {
+        let mut bytes = [0u8; 8];
+        for (k, byte) in bytes.iter_mut().enumerate().take(plane_count) {
+            *byte = planes[k * width + i];
+        }
+        *code = u64::from_le_bytes(bytes);
+    }
+}
+
+/// Census of row `y` of a `width` x `height` grey image, using the fastest
+/// instruction set the CPU has (the result is the same on every path).
+pub fn census_row(
+    image: &[u8],
+    width: usize,
+    height: usize,
+    y: usize,
+    planes: &mut [u8],
+    out: &mut [u64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present, checked just above.
+            unsafe { census_row_avx2(image, width, height, y, planes, out) };
+            return;
+        }
+    }
+    census_row_generic(image, width, height, y, planes, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn census_row_avx2(
+    image: &[u8],
+    width: usize,
+    height: usize,
+    y: usize,
+    planes: &mut [u8],
+    out: &mut [u64],
+) {
+    census_row_generic(image, width, height, y, planes, out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn census_sets_the_bits_of_darker_neighbours() {
+        let (w, h) = (12, 9);
+        let mut image = vec![100u8; w * h];
+        // One darker pixel right of the centre (6, 4), one brighter above.
+        image[4 * w + 7] = 10;
+        image[3 * w + 6] = 200;
+        let mut planes = vec![0; 8 * w];
+        let mut out = vec![0; w];
+        census_row(&image, w, h, 4, &mut planes, &mut out);
+        let bit_right = OFFSETS.iter().position(|&o| o == (1, 0)).unwrap();
+        assert_eq!(out[6], 1u64 << bit_right);
+        // The darker pixel itself sees every neighbour brighter: no bit.
+        assert_eq!(out[7], 0);
+        assert_eq!(out[0], 0, "border pixels have code 0");
+        assert_eq!(BITS, 62);
+    }
+
+    #[test]
+    fn vectorised_and_plain_census_agree() {
+        let (w, h) = (37, 11);
+        let image: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
+        let mut planes = vec![0; 8 * w];
+        for y in 0..h {
+            let mut a = vec![0; w];
+            let mut b = vec![0; w];
+            census_row(&image, w, h, y, &mut planes, &mut a);
+            census_row_generic(&image, w, h, y, &mut planes, &mut b);
+            assert_eq!(a, b);
+        }
+    }
+}

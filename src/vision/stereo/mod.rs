@@ -1,0 +1,396 @@
+//! Fixed-point stereo matching: census (9 x 7) Hamming costs, semi-global
+//! aggregation over 4 or 8 paths in u16, winner-take-all, parabola subpixel
+//! to 1/16 px, uniqueness, left-right check and speckle removal.
+//!
+//! Input: a rectified grey pair. Output: disparity in 1/16 px (`u16`), with
+//! [`INVALID_DISPARITY`] where unknown. Only the band `[dmin, dmax)` and the
+//! region of interest are searched; every buffer is allocated by
+//! [`StereoMatcher::new`] and reused by [`StereoMatcher::compute`].
+//!
+//! Threads split the ROI rows into one band each; a band also aggregates
+//! `overlap_rows` rows beyond its edges so that the vertical paths are warm
+//! where its output starts. The result is deterministic for a given thread
+//! count (and identical on every backend), but not across thread counts at
+//! the band seams.
+
+pub mod census;
+mod sgm;
+pub mod simd;
+mod speckle;
+
+pub use crate::vision::fuse::INVALID_DISPARITY;
+use simd::Backend;
+
+/// Why a matcher could not be set up or run.
+#[derive(Debug, thiserror::Error)]
+pub enum StereoError {
+    #[error("disparity band [{dmin}, {dmax}) is empty or too wide (at most 4000 px)")]
+    BadBand { dmin: u16, dmax: u16 },
+    #[error("region of interest x {x0}..{x1}, y {y0}..{y1} is empty inside a {width}x{height} image with band [{dmin}, {dmax})")]
+    EmptyRoi {
+        x0: usize,
+        x1: usize,
+        y0: usize,
+        y1: usize,
+        width: usize,
+        height: usize,
+        dmin: u16,
+        dmax: u16,
+    },
+    #[error("{what}: expected {expected} pixels ({width}x{height}), got {got}")]
+    WrongSize {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+        width: usize,
+        height: usize,
+    },
+    #[error("bad parameter {name}: {message}")]
+    BadParam { name: &'static str, message: String },
+    #[error("backend {0:?} is not supported by this CPU")]
+    Unsupported(Backend),
+}
+
+/// The searched disparity range `[dmin, dmax)` in whole pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Band {
+    pub dmin: u16,
+    pub dmax: u16,
+}
+
+/// Region of interest in the left rectified image: columns `[x0, x1)`, rows
+/// `[y0, y1)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Roi {
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl Roi {
+    pub fn full(width: usize, height: usize) -> Roi {
+        Roi {
+            x0: 0,
+            y0: 0,
+            x1: width,
+            y1: height,
+        }
+    }
+
+    /// Shrink to the pixels whose whole band lies inside the right image:
+    /// `x - d >= 0` for every searched `d`.
+    pub fn clip(self, width: usize, height: usize, band: Band) -> Roi {
+        Roi {
+            x0: self.x0.max(usize::from(band.dmax.saturating_sub(1))),
+            y0: self.y0,
+            x1: self.x1.min(width),
+            y1: self.y1.min(height),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x0 >= self.x1 || self.y0 >= self.y1
+    }
+}
+
+/// Number of aggregation paths.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Paths {
+    Four,
+    Eight,
+}
+
+/// Matching parameters. Costs are in census bits (0..=62 per pixel).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StereoParams {
+    /// Penalty for a one-pixel disparity step along a path.
+    pub p1: u16,
+    /// Penalty for a larger step (at most 512).
+    pub p2: u16,
+    pub paths: Paths,
+    /// The best cost must beat every non-adjacent disparity by this margin,
+    /// percent (0 disables).
+    pub uniqueness_percent: u8,
+    /// Left-right check tolerance in whole pixels (`None` disables).
+    pub lr_max_diff: Option<u16>,
+    /// Regions smaller than this many pixels are removed (0 disables).
+    pub speckle_size: usize,
+    /// Neighbours within this many 1/16 px belong to one region.
+    pub speckle_range: u16,
+    /// Worker threads (row bands).
+    pub threads: usize,
+    /// Extra rows each band aggregates beyond its edges.
+    pub overlap_rows: usize,
+}
+
+impl Default for StereoParams {
+    fn default() -> Self {
+        StereoParams {
+            p1: 8,
+            p2: 96,
+            paths: Paths::Four,
+            uniqueness_percent: 10,
+            lr_max_diff: Some(1),
+            speckle_size: 100,
+            speckle_range: 32,
+            threads: 1,
+            overlap_rows: 24,
+        }
+    }
+}
+
+/// A matcher for one image size, band and ROI, owning all its buffers.
+pub struct StereoMatcher {
+    geometry: sgm::Geometry,
+    params: StereoParams,
+    backend: Backend,
+    /// Output rows `[start, end)` of each worker.
+    bands: Vec<(usize, usize)>,
+    workspaces: Vec<sgm::Workspace>,
+    speckle: speckle::SpeckleFilter,
+}
+
+impl StereoMatcher {
+    /// Set up for `width` x `height` rectified images; `roi` is clipped so
+    /// that every searched match lies inside the right image.
+    pub fn new(
+        width: usize,
+        height: usize,
+        band: Band,
+        roi: Roi,
+        params: StereoParams,
+    ) -> Result<Self, StereoError> {
+        Self::with_backend(width, height, band, roi, params, Backend::detect())
+    }
+
+    /// As [`StereoMatcher::new`] with a chosen instruction set.
+    pub fn with_backend(
+        width: usize,
+        height: usize,
+        band: Band,
+        roi: Roi,
+        params: StereoParams,
+        backend: Backend,
+    ) -> Result<Self, StereoError> {
+        if band.dmin >= band.dmax || band.dmax - band.dmin > 4000 {
+            return Err(StereoError::BadBand {
+                dmin: band.dmin,
+                dmax: band.dmax,
+            });
+        }
+        if params.p2 > 512 || params.p1 > params.p2 {
+            return Err(StereoError::BadParam {
+                name: "p1/p2",
+                message: format!(
+                    "need p1 <= p2 <= 512, got p1 = {}, p2 = {}",
+                    params.p1, params.p2
+                ),
+            });
+        }
+        if params.uniqueness_percent >= 100 {
+            return Err(StereoError::BadParam {
+                name: "uniqueness",
+                message: "must be below 100 %".into(),
+            });
+        }
+        if params.threads == 0 {
+            return Err(StereoError::BadParam {
+                name: "threads",
+                message: "must be at least 1".into(),
+            });
+        }
+        if !backend.is_supported() {
+            return Err(StereoError::Unsupported(backend));
+        }
+        let clipped = roi.clip(width, height, band);
+        if clipped.is_empty() {
+            return Err(StereoError::EmptyRoi {
+                x0: clipped.x0,
+                x1: clipped.x1,
+                y0: clipped.y0,
+                y1: clipped.y1,
+                width,
+                height,
+                dmin: band.dmin,
+                dmax: band.dmax,
+            });
+        }
+        let geometry = sgm::Geometry {
+            width,
+            height,
+            roi: clipped,
+            band,
+        };
+        let rows = clipped.y1 - clipped.y0;
+        let threads = params.threads.min(rows);
+        let bands: Vec<(usize, usize)> = (0..threads)
+            .map(|t| {
+                (
+                    clipped.y0 + rows * t / threads,
+                    clipped.y0 + rows * (t + 1) / threads,
+                )
+            })
+            .collect();
+        let workspaces = bands
+            .iter()
+            .map(|&(a, b)| {
+                sgm::Workspace::new(&geometry, b - a + 2 * params.overlap_rows, params.paths)
+            })
+            .collect();
+        Ok(StereoMatcher {
+            geometry,
+            params,
+            backend,
+            bands,
+            workspaces,
+            speckle: speckle::SpeckleFilter::new(width, height),
+        })
+    }
+
+    /// The region actually matched (after clipping).
+    pub fn roi(&self) -> Roi {
+        self.geometry.roi
+    }
+
+    pub fn band(&self) -> Band {
+        self.geometry.band
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Match a rectified grey pair (row-major, `width` bytes per row) into
+    /// `out` (1/16 px; [`INVALID_DISPARITY`] outside the ROI and where no
+    /// reliable match was found).
+    pub fn compute(
+        &mut self,
+        left: &[u8],
+        right: &[u8],
+        out: &mut [u16],
+    ) -> Result<(), StereoError> {
+        let g = self.geometry;
+        let n = g.width * g.height;
+        for (what, got) in [
+            ("left image", left.len()),
+            ("right image", right.len()),
+            ("disparity output", out.len()),
+        ] {
+            if got != n {
+                return Err(StereoError::WrongSize {
+                    what,
+                    expected: n,
+                    got,
+                    width: g.width,
+                    height: g.height,
+                });
+            }
+        }
+        let w = g.width;
+        out[..g.roi.y0 * w].fill(INVALID_DISPARITY);
+        out[g.roi.y1 * w..].fill(INVALID_DISPARITY);
+        let (params, backend, overlap) = (&self.params, self.backend, self.params.overlap_rows);
+        let run = |a: usize, b: usize, ws: &mut sgm::Workspace, mine: &mut [u16]| {
+            let (ys, ye) = (
+                a.saturating_sub(overlap).max(g.roi.y0),
+                (b + overlap).min(g.roi.y1),
+            );
+            dispatch(backend, &g, params, ws, left, right, ys, ye, a, mine);
+        };
+        let count = self.bands.len();
+        let (bands, workspaces) = (&self.bands, &mut self.workspaces);
+        std::thread::scope(|scope| {
+            let mut rest = &mut out[g.roi.y0 * w..g.roi.y1 * w];
+            for (t, (&(a, b), ws)) in bands.iter().zip(workspaces.iter_mut()).enumerate() {
+                let (mine, tail) = std::mem::take(&mut rest).split_at_mut((b - a) * w);
+                rest = tail;
+                if t + 1 == count {
+                    run(a, b, ws, mine);
+                } else {
+                    scope.spawn(move || run(a, b, ws, mine));
+                }
+            }
+        });
+        self.speckle
+            .apply(out, self.params.speckle_size, self.params.speckle_range);
+        Ok(())
+    }
+}
+
+/// Run one band on the chosen backend.
+#[allow(clippy::too_many_arguments)]
+fn dispatch(
+    backend: Backend,
+    g: &sgm::Geometry,
+    params: &StereoParams,
+    ws: &mut sgm::Workspace,
+    left: &[u8],
+    right: &[u8],
+    y_start: usize,
+    y_end: usize,
+    out_start: usize,
+    out: &mut [u16],
+) {
+    match backend {
+        // SAFETY: the scalar backend needs no special instructions.
+        Backend::Scalar => unsafe {
+            sgm::match_band::<simd::Scalar>(
+                g, params, ws, left, right, y_start, y_end, out_start, out,
+            )
+        },
+        // SAFETY: `with_backend` checked that the CPU supports the backend.
+        #[cfg(target_arch = "x86_64")]
+        Backend::Avx2 => unsafe {
+            band_avx2(g, params, ws, left, right, y_start, y_end, out_start, out)
+        },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Backend::Avx512 => unsafe {
+            band_avx512(g, params, ws, left, right, y_start, y_end, out_start, out)
+        },
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn band_avx2(
+    g: &sgm::Geometry,
+    params: &StereoParams,
+    ws: &mut sgm::Workspace,
+    left: &[u8],
+    right: &[u8],
+    y_start: usize,
+    y_end: usize,
+    out_start: usize,
+    out: &mut [u16],
+) {
+    // SAFETY: this function only runs where AVX2 was detected.
+    unsafe {
+        sgm::match_band::<simd::Avx2>(g, params, ws, left, right, y_start, y_end, out_start, out)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vpopcntdq,avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn band_avx512(
+    g: &sgm::Geometry,
+    params: &StereoParams,
+    ws: &mut sgm::Workspace,
+    left: &[u8],
+    right: &[u8],
+    y_start: usize,
+    y_end: usize,
+    out_start: usize,
+    out: &mut [u16],
+) {
+    // SAFETY: this function only runs where AVX-512 F, BW and VPOPCNTDQ were detected.
+    unsafe {
+        sgm::match_band::<simd::Avx512>(g, params, ws, left, right, y_start, y_end, out_start, out)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,426 @@
+//! Semi-global matching of one horizontal band of rows, in fixed point.
+//!
+//! Costs are census Hamming distances in u16 (padding lanes get
+//! [`PAD_COST`]), path costs are u16:
+//! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
+//!
+//! Two passes over the band keep a single aggregated volume `S`:
+//! - downwards: left-to-right and right-to-left along the row, and the
+//!   paths from the row above (vertical, plus both diagonals with 8 paths);
+//! - upwards: the paths from the row below, added into `S`; the row is then
+//!   complete, and winner-take-all, uniqueness, subpixel and the left-right
+//!   check run on it at once.
+
+use super::census;
+use super::simd::Lanes;
+use super::{Band, Roi, StereoParams};
+use crate::vision::fuse::INVALID_DISPARITY;
+
+/// Cost of the padding lanes above the band: high enough never to win, low
+/// enough that eight paths of it still fit a u16.
+pub const PAD_COST: u16 = 1024;
+
+/// How many disparities the band has, rounded up to whole vectors.
+pub fn padded(count: usize) -> usize {
+    count.div_ceil(super::simd::MAX_LANES) * super::simd::MAX_LANES
+}
+
+/// Image geometry and band shared by every worker.
+#[derive(Clone, Copy, Debug)]
+pub struct Geometry {
+    pub width: usize,
+    pub height: usize,
+    pub roi: Roi,
+    pub band: Band,
+}
+
+impl Geometry {
+    fn count(&self) -> usize {
+        usize::from(self.band.dmax - self.band.dmin)
+    }
+    fn padded(&self) -> usize {
+        padded(self.count())
+    }
+    fn roi_width(&self) -> usize {
+        self.roi.x1 - self.roi.x0
+    }
+}
+
+/// The buffers of one worker, sized once for its band of rows.
+pub struct Workspace {
+    rows: usize,
+    census_left: Vec<u64>,
+    census_right_rev: Vec<u64>,
+    census_tmp: Vec<u64>,
+    planes: Vec<u8>,
+    cost: Vec<u16>,
+    sum: Vec<u16>,
+    horizontal: Vec<u16>,
+    vertical_prev: Vec<u16>,
+    vertical_cur: Vec<u16>,
+    vertical_prev_min: Vec<u16>,
+    vertical_cur_min: Vec<u16>,
+    scratch: Vec<u16>,
+    right_disp: Vec<i32>,
+    right_cost: Vec<u16>,
+}
+
+/// Row directions of the vertical paths: the column offset of the
+/// predecessor in the previous row.
+fn vertical_dirs(paths: super::Paths) -> &'static [isize] {
+    match paths {
+        super::Paths::Four => &[0],
+        super::Paths::Eight => &[-1, 0, 1],
+    }
+}
+
+impl Workspace {
+    /// Buffers for up to `rows` rows (band plus overlap).
+    pub fn new(geometry: &Geometry, rows: usize, paths: super::Paths) -> Workspace {
+        let (w, dp, rw) = (geometry.width, geometry.padded(), geometry.roi_width());
+        let dirs = vertical_dirs(paths).len();
+        Workspace {
+            rows,
+            census_left: vec![0; rows * w],
+            census_right_rev: vec![0; rows * (w + dp)],
+            census_tmp: vec![0; w],
+            planes: vec![0; 8 * w],
+            cost: vec![0; rw * dp],
+            sum: vec![0; rows * rw * dp],
+            horizontal: vec![0; dp],
+            vertical_prev: vec![0; dirs * (rw + 2) * dp],
+            vertical_cur: vec![0; dirs * (rw + 2) * dp],
+            vertical_prev_min: vec![0; dirs * (rw + 2)],
+            vertical_cur_min: vec![0; dirs * (rw + 2)],
+            scratch: vec![0; dp],
+            right_disp: vec![0; w],
+            right_cost: vec![0; w],
+        }
+    }
+}
+
+/// Whether a path step stores into the sum or adds to it.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Accumulate {
+    Store,
+    Add,
+}
+
+/// One path step for one pixel: reads the predecessor's costs `prev`
+/// (whose minimum is `prev_min`), writes this pixel's into `cur` (may be
+/// `prev`: every vector is read before it is overwritten) and into `sum`.
+/// Returns the minimum of the new costs.
+///
+/// # Safety
+/// All pointers valid for `dp` elements, `dp` a multiple of `L::N`.
+#[inline(always)]
+unsafe fn step<L: Lanes>(
+    cost: *const u16,
+    prev: *const u16,
+    prev_min: u16,
+    cur: *mut u16,
+    sum: *mut u16,
+    acc: Accumulate,
+    dp: usize,
+    p1: u16,
+    p2: u16,
+) -> u16 {
+    let n = dp / L::N;
+    let pm = L::splat(prev_min);
+    let cap = L::splat(prev_min.saturating_add(p2));
+    let p1 = L::splat(p1);
+    let sentinel = L::splat(u16::MAX);
+    let mut new_min = sentinel;
+    let mut before = sentinel;
+    // SAFETY: every offset below is < dp, the caller's bound.
+    unsafe {
+        let mut here = L::load(prev);
+        for k in 0..n {
+            let after = if k + 1 < n {
+                L::load(prev.add((k + 1) * L::N))
+            } else {
+                sentinel
+            };
+            let neighbours = L::min(L::shift_up(before, here), L::shift_down(here, after));
+            // Every term is >= prev_min, so the subtraction cannot wrap.
+            let best = L::min(L::min(here, L::adds(neighbours, p1)), cap);
+            let value = L::add(L::load(cost.add(k * L::N)), L::sub(best, pm));
+            L::store(cur.add(k * L::N), value);
+            let total = match acc {
+                Accumulate::Store => value,
+                Accumulate::Add => L::add(L::load(sum.add(k * L::N)), value),
+            };
+            L::store(sum.add(k * L::N), total);
+            new_min = L::min(new_min, value);
+            before = here;
+            here = after;
+        }
+    }
+    L::hmin(new_min)
+}
+
+/// Matching costs of band row `r` for every ROI pixel into `cost`.
+#[inline(always)]
+unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize) {
+    let (w, dp, d) = (g.width, g.padded(), g.count());
+    let left = &ws.census_left[r * w..(r + 1) * w];
+    let right = &ws.census_right_rev[r * (w + dp)..(r + 1) * (w + dp)];
+    for (i, x) in (g.roi.x0..g.roi.x1).enumerate() {
+        // Reversed right row: right code of x - dmin - k sits at
+        // w - 1 - x + dmin + k, so the band is one contiguous run.
+        let start = w - 1 - x + usize::from(g.band.dmin);
+        let out = &mut ws.cost[i * dp..(i + 1) * dp];
+        for k in (0..dp).step_by(L::N) {
+            debug_assert!(start + k + L::N <= right.len());
+            // SAFETY: start + dp <= w + dp (the ROI keeps x >= dmax - 1), and
+            // out holds dp elements.
+            unsafe {
+                L::hamming(
+                    left[x],
+                    right.as_ptr().add(start + k),
+                    out.as_mut_ptr().add(k),
+                )
+            };
+        }
+        out[d..].fill(PAD_COST);
+    }
+}
+
+/// Census codes of band rows `[y_start, y_end)` of both images.
+fn census_rows(
+    g: &Geometry,
+    ws: &mut Workspace,
+    left: &[u8],
+    right: &[u8],
+    y_start: usize,
+    y_end: usize,
+) {
+    let (w, h, dp) = (g.width, g.height, g.padded());
+    for (r, y) in (y_start..y_end).enumerate() {
+        census::census_row(
+            left,
+            w,
+            h,
+            y,
+            &mut ws.planes,
+            &mut ws.census_left[r * w..(r + 1) * w],
+        );
+        census::census_row(right, w, h, y, &mut ws.planes, &mut ws.census_tmp);
+        let rev = &mut ws.census_right_rev[r * (w + dp)..(r + 1) * (w + dp)];
+        for (dst, src) in rev.iter_mut().zip(ws.census_tmp.iter().rev()) {
+            *dst = *src;
+        }
+        rev[w..].fill(0);
+    }
+}
+
+/// Match rows `[y_start, y_end)` (the band with its overlap) and write the
+/// disparities of rows `[out_start, out_end)` into `out` (those rows of the
+/// full-width output image, 1/16 px).
+///
+/// # Safety
+/// The CPU supports the instructions of `L`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn match_band<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    ws: &mut Workspace,
+    left: &[u8],
+    right: &[u8],
+    y_start: usize,
+    y_end: usize,
+    out_start: usize,
+    out: &mut [u16],
+) {
+    let rows = y_end - y_start;
+    assert!(
+        rows <= ws.rows,
+        "band of {rows} rows exceeds its workspace of {}",
+        ws.rows
+    );
+    let (dp, rw) = (g.padded(), g.roi_width());
+    let (p1, p2) = (params.p1, params.p2);
+    let dirs = vertical_dirs(params.paths);
+    census_rows(g, ws, left, right, y_start, y_end);
+
+    // Downwards: horizontal paths and the paths from the row above.
+    ws.vertical_prev.fill(0);
+    ws.vertical_prev_min.fill(0);
+    for r in 0..rows {
+        // SAFETY: the CPU supports L (the caller's contract).
+        unsafe { cost_row::<L>(g, ws, r) };
+        let sum = &mut ws.sum[r * rw * dp..(r + 1) * rw * dp];
+        let cost = ws.cost.as_ptr();
+        let h = ws.horizontal.as_mut_ptr();
+        for (order, acc) in [(false, Accumulate::Store), (true, Accumulate::Add)] {
+            ws.horizontal.fill(0);
+            let mut min = 0;
+            for j in 0..rw {
+                let i = if order { rw - 1 - j } else { j };
+                // SAFETY: i < rw; cost and sum hold rw vectors of dp, h one.
+                min = unsafe {
+                    step::<L>(
+                        cost.add(i * dp),
+                        h,
+                        min,
+                        h,
+                        sum.as_mut_ptr().add(i * dp),
+                        acc,
+                        dp,
+                        p1,
+                        p2,
+                    )
+                };
+            }
+        }
+        vertical_paths::<L>(ws, r, dirs, rw, dp, p1, p2, false);
+    }
+
+    // Upwards: the paths from the row below, then the decision per row.
+    ws.vertical_prev.fill(0);
+    ws.vertical_prev_min.fill(0);
+    for r in (0..rows).rev() {
+        // SAFETY: as above.
+        unsafe { cost_row::<L>(g, ws, r) };
+        vertical_paths::<L>(ws, r, dirs, rw, dp, p1, p2, true);
+        let y = y_start + r;
+        if y >= out_start && y - out_start < out.len() / g.width {
+            let row = &mut out[(y - out_start) * g.width..(y - out_start + 1) * g.width];
+            decide_row::<L>(g, params, ws, r, row);
+        }
+    }
+}
+
+/// Paths arriving from the previous row (above when going down, below when
+/// going up), added into the sum of band row `r`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn vertical_paths<L: Lanes>(
+    ws: &mut Workspace,
+    r: usize,
+    dirs: &[isize],
+    rw: usize,
+    dp: usize,
+    p1: u16,
+    p2: u16,
+    upwards: bool,
+) {
+    let sum = &mut ws.sum[r * rw * dp..(r + 1) * rw * dp];
+    let stride = (rw + 2) * dp;
+    for (k, &dx) in dirs.iter().enumerate() {
+        // Going up, a diagonal that came down-right returns up-left.
+        let dx = if upwards { -dx } else { dx };
+        let prev = &ws.vertical_prev[k * stride..(k + 1) * stride];
+        let prev_min = &ws.vertical_prev_min[k * (rw + 2)..(k + 1) * (rw + 2)];
+        let cur = &mut ws.vertical_cur[k * stride..(k + 1) * stride];
+        let cur_min = &mut ws.vertical_cur_min[k * (rw + 2)..(k + 1) * (rw + 2)];
+        for i in 0..rw {
+            // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
+            let from = (i as isize + 1 + dx) as usize;
+            // SAFETY: from and i + 1 are < rw + 2 slots of dp elements.
+            cur_min[i + 1] = unsafe {
+                step::<L>(
+                    ws.cost.as_ptr().add(i * dp),
+                    prev.as_ptr().add(from * dp),
+                    prev_min[from],
+                    cur.as_mut_ptr().add((i + 1) * dp),
+                    sum.as_mut_ptr().add(i * dp),
+                    Accumulate::Add,
+                    dp,
+                    p1,
+                    p2,
+                )
+            };
+        }
+    }
+    std::mem::swap(&mut ws.vertical_prev, &mut ws.vertical_cur);
+    std::mem::swap(&mut ws.vertical_prev_min, &mut ws.vertical_cur_min);
+}
+
+/// Winner-take-all with uniqueness and subpixel refinement on the complete
+/// sums of band row `r`, then the left-right check (as OpenCV's SGBM does
+/// it: the right disparity of a column is the best left match landing on
+/// it). Writes one full-width image row.
+#[inline(always)]
+fn decide_row<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    ws: &mut Workspace,
+    r: usize,
+    row: &mut [u16],
+) {
+    let (dp, rw, d) = (g.padded(), g.roi_width(), g.count());
+    let dmin = i32::from(g.band.dmin);
+    let sum = &ws.sum[r * rw * dp..(r + 1) * rw * dp];
+    row.fill(INVALID_DISPARITY);
+    ws.right_disp.fill(-1);
+    ws.right_cost.fill(u16::MAX);
+    let uniqueness = u32::from(params.uniqueness_percent);
+    for i in 0..rw {
+        let s = &sum[i * dp..(i + 1) * dp];
+        let mut vmin = L::splat(u16::MAX);
+        for k in (0..dp).step_by(L::N) {
+            // SAFETY: k + N <= dp = s.len().
+            vmin = L::min(vmin, unsafe { L::load(s.as_ptr().add(k)) });
+        }
+        let min_cost = L::hmin(vmin);
+        let best = (0..dp)
+            .step_by(L::N)
+            // SAFETY: as above.
+            .find_map(|k| {
+                L::first_eq(unsafe { L::load(s.as_ptr().add(k)) }, min_cost).map(|lane| k + lane)
+            })
+            .expect("the minimum is in some lane");
+        if uniqueness > 0 {
+            ws.scratch.copy_from_slice(s);
+            ws.scratch[best.saturating_sub(1)..=(best + 1).min(dp - 1)].fill(u16::MAX);
+            let mut vsecond = L::splat(u16::MAX);
+            for k in (0..dp).step_by(L::N) {
+                // SAFETY: scratch holds dp elements.
+                vsecond = L::min(vsecond, unsafe { L::load(ws.scratch.as_ptr().add(k)) });
+            }
+            let second = u32::from(L::hmin(vsecond));
+            if second * (100 - uniqueness) < u32::from(min_cost) * 100 {
+                continue;
+            }
+        }
+        let x = g.roi.x0 + i;
+        let xr = x - (usize::from(g.band.dmin) + best);
+        if ws.right_cost[xr] > min_cost {
+            ws.right_cost[xr] = min_cost;
+            ws.right_disp[xr] = dmin + best as i32;
+        }
+        let mut d16 = (dmin + best as i32) * 16;
+        if best > 0 && best + 1 < d {
+            let (sp, sn, sc) = (
+                i32::from(s[best - 1]),
+                i32::from(s[best + 1]),
+                i32::from(min_cost),
+            );
+            let denom2 = (sp + sn - 2 * sc).max(1);
+            d16 += ((sp - sn) * 16 + denom2) / (denom2 * 2);
+        }
+        row[x] = d16 as u16;
+    }
+    if let Some(max_diff) = params.lr_max_diff {
+        let max_diff = i32::from(max_diff);
+        let width = g.width as i32;
+        let right = &ws.right_disp;
+        let consistent = |xr: i32, d: i32| {
+            !(0..width).contains(&xr)
+                || right[xr as usize] < dmin
+                || (right[xr as usize] - d).abs() <= max_diff
+        };
+        for x in g.roi.x0..g.roi.x1 {
+            let d1 = row[x];
+            if d1 == INVALID_DISPARITY {
+                continue;
+            }
+            let (lo, hi) = (i32::from(d1) >> 4, (i32::from(d1) + 15) >> 4);
+            if !consistent(x as i32 - lo, lo) && !consistent(x as i32 - hi, hi) {
+                row[x] = INVALID_DISPARITY;
+            }
+        }
+    }
+}

@@ -1,0 +1,385 @@
+//! The vector operations the matcher needs, as one trait with a scalar, an
+//! AVX2 and an AVX-512 implementation. The matching kernels in `sgm.rs` are
+//! written once against [`Lanes`] and instantiated per backend inside a
+//! `#[target_feature]` function, so the three paths run the very same integer
+//! arithmetic (bit-identical by construction, and a test checks it).
+//!
+//! Every per-pixel disparity vector is padded to [`MAX_LANES`] entries, the
+//! widest backend, so that all backends see the same padded data.
+
+/// The widest vector, in u16 lanes (AVX-512).
+pub const MAX_LANES: usize = 32;
+
+/// Which implementation runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    Scalar,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Backend {
+    /// The fastest backend this CPU supports.
+    pub fn detect() -> Backend {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512bw")
+                && std::is_x86_feature_detected!("avx512vpopcntdq")
+            {
+                return Backend::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Backend::Avx2;
+            }
+        }
+        Backend::Scalar
+    }
+
+    /// Whether this CPU can run the backend.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Backend::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx2 => std::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx512 => {
+                std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512bw")
+                    && std::is_x86_feature_detected!("avx512vpopcntdq")
+            }
+        }
+    }
+
+    /// Every backend this CPU supports, scalar first.
+    pub fn all_supported() -> Vec<Backend> {
+        let all = [
+            Backend::Scalar,
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx2,
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx512,
+        ];
+        all.into_iter().filter(|b| b.is_supported()).collect()
+    }
+}
+
+/// A vector of `N` u16 lanes. All pointer arguments must be valid for `N`
+/// elements; the caller (sgm.rs) guarantees it by sizing every buffer in
+/// whole padded disparity vectors.
+pub trait Lanes {
+    const N: usize;
+    type V: Copy;
+
+    /// # Safety
+    /// `p` valid for `N` reads.
+    unsafe fn load(p: *const u16) -> Self::V;
+    /// # Safety
+    /// `p` valid for `N` writes.
+    unsafe fn store(p: *mut u16, v: Self::V);
+    fn splat(x: u16) -> Self::V;
+    /// Saturating add.
+    fn adds(a: Self::V, b: Self::V) -> Self::V;
+    /// Wrapping add and sub (the callers keep values in range).
+    fn add(a: Self::V, b: Self::V) -> Self::V;
+    fn sub(a: Self::V, b: Self::V) -> Self::V;
+    fn min(a: Self::V, b: Self::V) -> Self::V;
+    /// The smallest lane.
+    fn hmin(a: Self::V) -> u16;
+    /// Lane i takes `cur[i-1]`, lane 0 takes `prev[N-1]`: the value at d-1.
+    fn shift_up(prev: Self::V, cur: Self::V) -> Self::V;
+    /// Lane i takes `cur[i+1]`, lane N-1 takes `next[0]`: the value at d+1.
+    fn shift_down(cur: Self::V, next: Self::V) -> Self::V;
+    /// The first lane equal to `x`.
+    fn first_eq(a: Self::V, x: u16) -> Option<usize>;
+    /// `out[i] = popcount(left ^ right[i])` for `N` lanes.
+    ///
+    /// # Safety
+    /// `right` valid for `N` reads, `out` for `N` writes.
+    unsafe fn hamming(left: u64, right: *const u64, out: *mut u16);
+}
+
+/// Portable reference implementation: plain arrays.
+pub struct Scalar;
+
+const SCALAR_N: usize = 16;
+
+impl Lanes for Scalar {
+    const N: usize = SCALAR_N;
+    type V = [u16; SCALAR_N];
+
+    unsafe fn load(p: *const u16) -> Self::V {
+        // SAFETY: the caller guarantees N readable elements.
+        unsafe { std::ptr::read_unaligned(p as *const Self::V) }
+    }
+    unsafe fn store(p: *mut u16, v: Self::V) {
+        // SAFETY: the caller guarantees N writable elements.
+        unsafe { std::ptr::write_unaligned(p as *mut Self::V, v) }
+    }
+    fn splat(x: u16) -> Self::V {
+        [x; SCALAR_N]
+    }
+    fn adds(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i].saturating_add(b[i]))
+    }
+    fn add(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i].wrapping_add(b[i]))
+    }
+    fn sub(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i].wrapping_sub(b[i]))
+    }
+    fn min(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i].min(b[i]))
+    }
+    fn hmin(a: Self::V) -> u16 {
+        a.into_iter().min().unwrap_or(u16::MAX)
+    }
+    fn shift_up(prev: Self::V, cur: Self::V) -> Self::V {
+        std::array::from_fn(|i| {
+            if i == 0 {
+                prev[SCALAR_N - 1]
+            } else {
+                cur[i - 1]
+            }
+        })
+    }
+    fn shift_down(cur: Self::V, next: Self::V) -> Self::V {
+        std::array::from_fn(|i| {
+            if i == SCALAR_N - 1 {
+                next[0]
+            } else {
+                cur[i + 1]
+            }
+        })
+    }
+    fn first_eq(a: Self::V, x: u16) -> Option<usize> {
+        a.iter().position(|&v| v == x)
+    }
+    unsafe fn hamming(left: u64, right: *const u64, out: *mut u16) {
+        for i in 0..SCALAR_N {
+            // SAFETY: the caller guarantees N elements behind both pointers.
+            unsafe { *out.add(i) = (left ^ *right.add(i)).count_ones() as u16 };
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub use x86::{Avx2, Avx512};
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::Lanes;
+    use std::arch::x86_64::*;
+
+    /// 16 lanes in a 256-bit register. Only called from functions compiled
+    /// with `target_feature(enable = "avx2")` after runtime detection.
+    pub struct Avx2;
+
+    impl Lanes for Avx2 {
+        const N: usize = 16;
+        type V = __m256i;
+
+        #[inline(always)]
+        unsafe fn load(p: *const u16) -> __m256i {
+            // SAFETY: the caller guarantees 16 readable elements.
+            unsafe { _mm256_loadu_si256(p as *const __m256i) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut u16, v: __m256i) {
+            // SAFETY: the caller guarantees 16 writable elements.
+            unsafe { _mm256_storeu_si256(p as *mut __m256i, v) }
+        }
+        #[inline(always)]
+        fn splat(x: u16) -> __m256i {
+            // SAFETY: only reached from avx2-enabled code (see the type docs).
+            unsafe { _mm256_set1_epi16(x as i16) }
+        }
+        #[inline(always)]
+        fn adds(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_adds_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn add(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_add_epi16(a, b) }
+        }
+        #[inline(always)]
+        fn sub(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_sub_epi16(a, b) }
+        }
+        #[inline(always)]
+        fn min(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_min_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn hmin(a: __m256i) -> u16 {
+            // SAFETY: as for splat.
+            unsafe {
+                let m = _mm_min_epu16(_mm256_castsi256_si128(a), _mm256_extracti128_si256(a, 1));
+                (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
+            }
+        }
+        #[inline(always)]
+        fn shift_up(prev: __m256i, cur: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe {
+                let t = _mm256_permute2x128_si256(prev, cur, 0x21);
+                _mm256_alignr_epi8(cur, t, 14)
+            }
+        }
+        #[inline(always)]
+        fn shift_down(cur: __m256i, next: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe {
+                let t = _mm256_permute2x128_si256(cur, next, 0x21);
+                _mm256_alignr_epi8(t, cur, 2)
+            }
+        }
+        #[inline(always)]
+        fn first_eq(a: __m256i, x: u16) -> Option<usize> {
+            // SAFETY: as for splat.
+            let mask = unsafe {
+                _mm256_movemask_epi8(_mm256_cmpeq_epi16(a, _mm256_set1_epi16(x as i16))) as u32
+            };
+            (mask != 0).then(|| mask.trailing_zeros() as usize / 2)
+        }
+        #[inline(always)]
+        unsafe fn hamming(left: u64, right: *const u64, out: *mut u16) {
+            // SAFETY: the caller guarantees 16 elements behind both pointers.
+            unsafe {
+                // Nibble-table popcount, then byte sums widened to the
+                // popcount of each 32-bit half, then pairs summed and packed.
+                let lut = _mm256_setr_epi8(
+                    0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2,
+                    2, 3, 2, 3, 3, 4,
+                );
+                let nibble = _mm256_set1_epi8(0x0f);
+                let ones8 = _mm256_set1_epi8(1);
+                let ones16 = _mm256_set1_epi16(1);
+                let l = _mm256_set1_epi64x(left as i64);
+                let half = |q: usize| {
+                    let x =
+                        _mm256_xor_si256(_mm256_loadu_si256(right.add(4 * q) as *const __m256i), l);
+                    let lo = _mm256_shuffle_epi8(lut, _mm256_and_si256(x, nibble));
+                    let hi =
+                        _mm256_shuffle_epi8(lut, _mm256_and_si256(_mm256_srli_epi16(x, 4), nibble));
+                    let bytes = _mm256_add_epi8(lo, hi);
+                    _mm256_madd_epi16(_mm256_maddubs_epi16(bytes, ones8), ones16)
+                };
+                let h01 = _mm256_hadd_epi32(half(0), half(1));
+                let h23 = _mm256_hadd_epi32(half(2), half(3));
+                let packed = _mm256_packus_epi32(h01, h23);
+                let ordered =
+                    _mm256_permutevar8x32_epi32(packed, _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7));
+                _mm256_storeu_si256(out as *mut __m256i, ordered);
+            }
+        }
+    }
+
+    /// 32 lanes in a 512-bit register. Only called from functions compiled
+    /// with `target_feature(enable = "avx512f,avx512bw,avx512vpopcntdq")`
+    /// after runtime detection.
+    pub struct Avx512;
+
+    impl Lanes for Avx512 {
+        const N: usize = 32;
+        type V = __m512i;
+
+        #[inline(always)]
+        unsafe fn load(p: *const u16) -> __m512i {
+            // SAFETY: the caller guarantees 32 readable elements.
+            unsafe { _mm512_loadu_si512(p as *const __m512i) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut u16, v: __m512i) {
+            // SAFETY: the caller guarantees 32 writable elements.
+            unsafe { _mm512_storeu_si512(p as *mut __m512i, v) }
+        }
+        #[inline(always)]
+        fn splat(x: u16) -> __m512i {
+            // SAFETY: only reached from avx512-enabled code (see the type docs).
+            unsafe { _mm512_set1_epi16(x as i16) }
+        }
+        #[inline(always)]
+        fn adds(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_adds_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn add(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_add_epi16(a, b) }
+        }
+        #[inline(always)]
+        fn sub(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_sub_epi16(a, b) }
+        }
+        #[inline(always)]
+        fn min(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_min_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn hmin(a: __m512i) -> u16 {
+            // SAFETY: as for splat.
+            unsafe {
+                let m256 =
+                    _mm256_min_epu16(_mm512_castsi512_si256(a), _mm512_extracti64x4_epi64(a, 1));
+                let m = _mm_min_epu16(
+                    _mm256_castsi256_si128(m256),
+                    _mm256_extracti128_si256(m256, 1),
+                );
+                (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
+            }
+        }
+        #[inline(always)]
+        fn shift_up(prev: __m512i, cur: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe {
+                // Index 63 selects prev[31]; index i-1 selects cur[i-1].
+                let idx = _mm512_set_epi16(
+                    30, 29, 28, 27, 26, 25, 24, 23, 22, 21, 20, 19, 18, 17, 16, 15, 14, 13, 12, 11,
+                    10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 63,
+                );
+                _mm512_permutex2var_epi16(cur, idx, prev)
+            }
+        }
+        #[inline(always)]
+        fn shift_down(cur: __m512i, next: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe {
+                // Index 32 selects next[0]; index i+1 selects cur[i+1].
+                let idx = _mm512_set_epi16(
+                    32, 31, 30, 29, 28, 27, 26, 25, 24, 23, 22, 21, 20, 19, 18, 17, 16, 15, 14, 13,
+                    12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1,
+                );
+                _mm512_permutex2var_epi16(cur, idx, next)
+            }
+        }
+        #[inline(always)]
+        fn first_eq(a: __m512i, x: u16) -> Option<usize> {
+            // SAFETY: as for splat.
+            let mask = unsafe { _mm512_cmpeq_epi16_mask(a, _mm512_set1_epi16(x as i16)) };
+            (mask != 0).then(|| mask.trailing_zeros() as usize)
+        }
+        #[inline(always)]
+        unsafe fn hamming(left: u64, right: *const u64, out: *mut u16) {
+            // SAFETY: the caller guarantees 32 elements behind both pointers.
+            unsafe {
+                let l = _mm512_set1_epi64(left as i64);
+                for q in 0..4 {
+                    let x =
+                        _mm512_xor_si512(_mm512_loadu_si512(right.add(8 * q) as *const __m512i), l);
+                    let counts = _mm512_cvtepi64_epi16(_mm512_popcnt_epi64(x));
+                    _mm_storeu_si128(out.add(8 * q) as *mut __m128i, counts);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,124 @@
+use super::*;
+
+/// A textured pair whose true disparity is `disp(x, y)` px (integer).
+fn pair(width: usize, height: usize, disp: impl Fn(usize, usize) -> usize) -> (Vec<u8>, Vec<u8>) {
+    let texture = |x: usize, y: usize| -> u8 {
+        let h = (x as u32).wrapping_mul(2_654_435_761) ^ (y as u32).wrapping_mul(2_246_822_519);
+        (h >> 24) as u8
+    };
+    let mut left = vec![0; width * height];
+    let mut right = vec![0; width * height];
+    for y in 0..height {
+        for x in 0..width {
+            // A right pixel at xr sees the scene point that the left image
+            // shows at xr + d.
+            right[y * width + x] = texture(x + 1000, y);
+        }
+        for x in 0..width {
+            let d = disp(x, y);
+            left[y * width + x] = if x >= d {
+                right[y * width + x - d]
+            } else {
+                texture(x, y + 5000)
+            };
+        }
+    }
+    (left, right)
+}
+
+fn params(threads: usize, paths: Paths) -> StereoParams {
+    StereoParams {
+        threads,
+        paths,
+        ..StereoParams::default()
+    }
+}
+
+#[test]
+fn a_fronto_parallel_plane_is_found_to_an_eighth() {
+    let (w, h) = (160, 96);
+    let (left, right) = pair(w, h, |_, _| 23);
+    let band = Band { dmin: 10, dmax: 42 };
+    let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(1, Paths::Four)).unwrap();
+    let mut out = vec![0; w * h];
+    m.compute(&left, &right, &mut out).unwrap();
+    let roi = m.roi();
+    assert_eq!(roi.x0, 41);
+    let inner: Vec<u16> = (roi.y0 + 4..roi.y1 - 4)
+        .flat_map(|y| (roi.x0 + 5..roi.x1 - 5).map(move |x| (x, y)))
+        .map(|(x, y)| out[y * w + x])
+        .collect();
+    let good = inner.iter().filter(|&&d| d.abs_diff(23 * 16) <= 2).count();
+    assert!(
+        good * 100 >= inner.len() * 98,
+        "{good} of {} within 1/8 px",
+        inner.len()
+    );
+    assert!(
+        out[..roi.x0].iter().all(|&d| d == INVALID_DISPARITY),
+        "left of the ROI is invalid"
+    );
+}
+
+#[test]
+fn a_step_keeps_both_sides() {
+    let (w, h) = (160, 80);
+    let (left, right) = pair(w, h, |x, _| if x < 90 { 14 } else { 30 });
+    let band = Band { dmin: 8, dmax: 40 };
+    let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(2, Paths::Eight)).unwrap();
+    let mut out = vec![0; w * h];
+    m.compute(&left, &right, &mut out).unwrap();
+    let y = 40;
+    assert!(out[y * w + 60].abs_diff(14 * 16) <= 2, "{}", out[y * w + 60]);
+    assert!(out[y * w + 130].abs_diff(30 * 16) <= 2, "{}", out[y * w + 130]);
+}
+
+#[test]
+fn every_backend_gives_the_same_bits() {
+    let (w, h) = (140, 70);
+    // A slanted surface gives subpixel disparities and a ramp of winners.
+    let (left, right) = pair(w, h, |x, y| 12 + (x + 2 * y) / 20);
+    // 37 disparities: the padding lanes are exercised too.
+    let band = Band { dmin: 5, dmax: 42 };
+    for paths in [Paths::Four, Paths::Eight] {
+        let mut reference = None;
+        for backend in Backend::all_supported() {
+            let mut m =
+                StereoMatcher::with_backend(w, h, band, Roi::full(w, h), params(2, paths), backend)
+                    .unwrap();
+            let mut out = vec![0; w * h];
+            m.compute(&left, &right, &mut out).unwrap();
+            match &reference {
+                None => reference = Some(out),
+                Some(r) => assert!(r == &out, "{backend:?} differs from scalar with {paths:?}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_sizes_and_bands_are_named() {
+    let err = StereoMatcher::new(
+        64,
+        32,
+        Band { dmin: 20, dmax: 20 },
+        Roi::full(64, 32),
+        StereoParams::default(),
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("[20, 20)"), "{err}");
+    let mut m = StereoMatcher::new(
+        64,
+        32,
+        Band { dmin: 2, dmax: 18 },
+        Roi::full(64, 32),
+        StereoParams::default(),
+    )
+    .unwrap();
+    let img = vec![0; 64 * 32];
+    let err = m
+        .compute(&img, &img[1..], &mut vec![0; 64 * 32])
+        .unwrap_err();
+    assert!(err.to_string().contains("right image"), "{err}");
+}
