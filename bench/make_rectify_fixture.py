@@ -37,7 +37,8 @@ t = rw_r @ (c_l - c_r)
 out = {
     "width": w, "height": h,
     "k1": k1.tolist(), "d1": d1.tolist(), "k2": k2.tolist(), "d2": d2.tolist(),
-    "r": r.tolist(), "t": t.tolist(), "cases": [],
+    "r": r.tolist(), "t": t.tolist(),
+    "left_world_to_camera": rw_l.tolist(), "left_centre": c_l.tolist(), "cases": [],
 }
 for alpha in (0.0, -1.0):
     r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(

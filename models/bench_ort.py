@@ -1,9 +1,11 @@
 """Time a model in onnxruntime on one thread, on the same input as
-`pickcell bench segment --speed` (a fixed pseudo-random image)."""
+`pickcell bench segment --image FILE`: the image scaled to the model's input
+as segment.rs does (cv2 INTER_LINEAR, /255)."""
 
 import argparse
 import time
 
+import cv2
 import numpy as np
 import onnxruntime as ort
 
@@ -11,6 +13,7 @@ import onnxruntime as ort
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--model", required=True)
+    ap.add_argument("--image", required=True)
     ap.add_argument("--runs", type=int, default=50)
     args = ap.parse_args()
     so = ort.SessionOptions()
@@ -19,7 +22,12 @@ def main():
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
     inp = sess.get_inputs()[0]
-    x = np.random.default_rng(0).random(inp.shape, dtype=np.float32)
+    _, _, h, w = inp.shape
+    gray = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise SystemExit(f"cannot read image {args.image}")
+    x = (cv2.resize(gray, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+         / 255.0)[None, None]
     for _ in range(5):
         sess.run(None, {inp.name: x})
     times = []

@@ -37,31 +37,25 @@ class Up(nn.Module):
 
 
 class PickNet(nn.Module):
-    def __init__(self, c1=16, c2=32, c3=64, mid=2, dec1=True, dmid=0):
+    def __init__(self, c1=16, c2=32, c3=64):
         super().__init__()
         # Few input channels make the full-resolution stem cheap in tract.
         self.stem = nn.Sequential(nn.Conv2d(1, c1, 3, 2, 1), nn.ReLU(inplace=True))
         self.enc2 = nn.Sequential(sep(c1, c2, 2), sep(c2, c2))
-        self.enc3 = nn.Sequential(sep(c2, c3, 2), sep(c3, c3))
-        # Dense 3x3 at 1/8 resolution is cheap and widens the receptive
-        # field past a 10 mm face, so the core can be placed in its centre.
-        layers = []
-        for i in range(mid):
-            d = 2 if i == 0 else 1
-            layers += [nn.Conv2d(c3, c3, 3, 1, d, dilation=d), nn.ReLU(inplace=True)]
-        for i in range(dmid):
-            layers.append(sep(c3, c3, dilation=2 if i % 2 == 0 else 1))
-        self.mid = nn.Sequential(*layers)
+        # At 1/8 a dilated block widens the receptive field past a 10 mm
+        # face (about 40 input px) so that the core lands in its centre.
+        self.enc3 = nn.Sequential(sep(c2, c3, 2), sep(c3, c3), sep(c3, c3, dilation=2),
+                                  sep(c3, c3))
         self.up3 = Up(c3, c2)
         self.dec2 = sep(c2, c2)
         self.up2 = Up(c2, c1)
-        self.dec1 = sep(c1, c1) if dec1 else nn.Identity()
+        # No block at 1/2 resolution: each full pass there costs tract more
+        # than the whole 1/8 stage.
         self.head = nn.Conv2d(c1, len(OUTPUTS), 1)
 
     def forward(self, x):
         s1 = self.stem(x)  # 1/2
         s2 = self.enc2(s1)  # 1/4
-        s3 = self.mid(self.enc3(s2))  # 1/8
+        s3 = self.enc3(s2)  # 1/8
         d2 = self.dec2(self.up3(s3, s2))
-        d1 = self.dec1(self.up2(d2, s1))
-        return self.head(d1)
+        return self.head(self.up2(d2, s1))

@@ -6,7 +6,6 @@ with fixed seeds, and export the result to ONNX.
 
 import argparse
 import math
-import os
 import random
 import time
 
@@ -43,8 +42,16 @@ def batch(rng, images, faces, cores, n):
         # Scale jitter of +-12 % stands for layer height and lens spread.
         s = math.exp(rng.uniform(-0.12, 0.12))
         c = int(CROP / s) // 2 * 2
-        y = rng.integers(0, images.shape[1] - c + 1) // 2 * 2
-        x = rng.integers(0, images.shape[2] - c + 1) // 2 * 2
+        # Most crops hold workpieces: the bin is mostly empty floor.
+        fy, fx = np.nonzero(faces[i])
+        if len(fy) and rng.random() < 0.8:
+            k = rng.integers(len(fy))
+            y = 2 * fy[k] - rng.integers(c // 8, c - c // 8)
+            x = 2 * fx[k] - rng.integers(c // 8, c - c // 8)
+        else:
+            y, x = rng.integers(0, images.shape[1] - c + 1), rng.integers(0, images.shape[2] - c + 1)
+        y = int(np.clip(y, 0, images.shape[1] - c)) // 2 * 2
+        x = int(np.clip(x, 0, images.shape[2] - c)) // 2 * 2
         img = cv2.resize(images[i, y:y + c, x:x + c], (CROP, CROP),
                          interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
         tgt = np.stack([
@@ -80,6 +87,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--data", required=True, help="COCO dataset directory")
     ap.add_argument("--out", required=True, help="ONNX file to write")
+    ap.add_argument("--checkpoint", help="also save the torch state_dict here")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -116,10 +124,10 @@ def main():
         if step % 100 == 0:
             print(f"step {step} loss {running / 100:.4f} {time.time() - t0:.0f} s", flush=True)
             running = 0.0
-    ckpt = os.path.splitext(args.out)[0] + ".pt"
-    torch.save(model.state_dict(), ckpt)
+    if args.checkpoint:
+        torch.save(model.state_dict(), args.checkpoint)
     export(model, args.out)
-    print(f"wrote {args.out} and {ckpt} after {step} steps, {time.time() - t0:.0f} s")
+    print(f"wrote {args.out} after {step} steps, {time.time() - t0:.0f} s")
 
 
 if __name__ == "__main__":

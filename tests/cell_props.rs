@@ -403,15 +403,3 @@ fn the_generator_reaches_picks_and_releases() {
         "{faults_then_release} releases after an acked fault"
     );
 }
-
-#[test]
-fn debug_trace() {
-    let mut runner = proptest::test_runner::TestRunner::deterministic();
-    let inputs = inputs().new_tree(&mut runner).unwrap().current();
-    run(&inputs, |world, before, event, actions| {
-        eprintln!(
-            "{before:?} {event:?} -> {:?} {actions:?}",
-            world.cell.state()
-        );
-    });
-}

@@ -6,6 +6,10 @@
 //! checksum it drops the false frame only up to the next `AA` that could
 //! start a real one and scans the rest again, so a real frame hidden behind
 //! a false `AA AA` is still found.
+//!
+//! A garbage run is reported once per chunk it spans, at the latest when
+//! the chunk ends, so that a driver can log it without waiting for more
+//! bytes that may never come.
 use core::fmt;
 
 use crate::frame::{self, checksum, Frame, FrameBytes, OwnedFrame, HEADER, MAX_LEN, MIN_LEN};
@@ -46,7 +50,7 @@ impl fmt::Display for Skip {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let (offset, len) = (self.offset, self.len);
         match self.reason {
-            SkipReason::Garbage => write!(f, "{len} garbage bytes at offset {offset}"),
+            SkipReason::Garbage => write!(f, "{len} garbage byte(s) at offset {offset}"),
             SkipReason::BadLength { len: l } => write!(
                 f,
                 "bad length byte 0x{l:02X} at offset {} (valid: 0x02..=0xA9); skipped {len} bytes at offset {offset}",

@@ -85,7 +85,7 @@ impl Ctrl {
     }
 
     pub const fn new(write: bool, queued: bool) -> Ctrl {
-        Ctrl((write as u8) * Self::RW | (queued as u8) * Self::QUEUED)
+        Ctrl(((write as u8) * Self::RW) | ((queued as u8) * Self::QUEUED))
     }
 
     pub const fn bits(self) -> u8 {

@@ -580,6 +580,10 @@ fn describe(frame: &OwnedFrame) -> Result<Vec<String>, String> {
     Ok(lines)
 }
 
+/// Bytes per read in the demo, like a serial port's: frames and garbage
+/// runs cross chunk boundaries.
+const CHUNK: usize = 16;
+
 /// Encodes every reference frame from its typed message, decodes it back,
 /// then runs them all through the streaming decoder after connect-probe
 /// garbage and with a corrupted frame among them.
@@ -623,13 +627,13 @@ fn demo() -> anyhow::Result<ExitCode> {
     }
     println!(
         "\nStreaming decoder: connect probe text, a GetPose with a bad checksum, then all {} \
-         frames, {} bytes fed 3 at a time",
+         frames, {} bytes fed {CHUNK} at a time",
         VECTORS.len(),
         stream.len()
     );
     let mut decoder = Decoder::new();
     let mut frames = Vec::new();
-    for chunk in stream.chunks(3) {
+    for chunk in stream.chunks(CHUNK) {
         for event in decoder.feed(chunk) {
             match event {
                 Event::Frame { frame, .. } => frames.push(frame.as_bytes().to_vec()),

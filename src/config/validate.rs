@@ -67,7 +67,7 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
     range("cameras.height", cam.height, 16, 8_192)?;
     // A Bayer mosaic (and YUYV's pixel pairs) needs even sizes.
     for (key, size) in [("cameras.width", cam.width), ("cameras.height", cam.height)] {
-        if size % 2 != 0 {
+        if !size.is_multiple_of(2) {
             return Err(invalid(key, format!("must be even, got {size}")));
         }
     }

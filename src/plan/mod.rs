@@ -162,8 +162,13 @@ impl Planner {
         plan.rows.clear();
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
             let depth = self.fuser.fuse(inst, disparity, map)?;
-            let image_angle =
-                angle::estimate(&self.params.angle, &inst.mask, corners, &mut self.scratch);
+            let image_angle = angle::estimate(
+                &self.params.angle,
+                image,
+                &inst.mask,
+                corners,
+                &mut self.scratch,
+            );
             let face = match &depth {
                 FaceDepth::Fused(face) => Some(*face),
                 FaceDepth::Flagged(_) => None,

@@ -338,13 +338,13 @@ mod tests {
     #[test]
     fn turn_goes_the_free_way_or_the_short_way() {
         let g = gripper();
-        // Jaws at 0, face at 30: clockwise is 30 deg, counter-clockwise 60.
+        // Jaws at 0, face at 30: counter-clockwise is 30 deg, clockwise 60.
         let (_, c) = decide(vec![row(0, 1, 1.0, 0.0, "|")], &g);
         let Choice::Pick(p) = c else { panic!() };
-        assert_eq!(p.turn, Some((Turn::Clockwise, -30.0)));
-        let (_, c) = decide(vec![row(0, 1, 1.0, 0.0, "4|")], &g);
+        assert_eq!(p.turn, Some((Turn::CounterClockwise, 30.0)));
+        let (_, c) = decide(vec![row(0, 1, 1.0, 0.0, "|4")], &g);
         let Choice::Pick(p) = c else { panic!() };
-        assert_eq!(p.turn, Some((Turn::CounterClockwise, 60.0)));
+        assert_eq!(p.turn, Some((Turn::Clockwise, -60.0)));
     }
 
     #[test]

@@ -4,20 +4,25 @@
 //! +v, i.e. clockwise on screen because v points down. The plan converts it
 //! to the cell frame.
 //!
-//! Two estimators:
+//! Estimators (compared in notes/plan.md, `angle_error_table` test):
 //! - [`AngleEstimator::Reference`]: the reference's corner-extremes rule on
 //!   the Harris candidates of the instance, made precise (see
 //!   [`reference_angle`]);
 //! - [`AngleEstimator::MinAreaRect`]: the minimum-area rectangle around the
-//!   mask, which uses every boundary pixel instead of two corners.
+//!   mask, which uses every boundary pixel instead of two corners, but only
+//!   the mask;
+//! - [`AngleEstimator::EdgeHistogram`]: a histogram of the image's gradient
+//!   orientations in a band along the mask outline, which uses the sharp
+//!   image edges and only needs the mask roughly right.
 
-use super::corners::Corner;
+use super::corners::{Corner, GrayView};
 use super::instance::Mask;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum AngleEstimator {
     Reference,
     MinAreaRect,
+    EdgeHistogram,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,6 +34,9 @@ pub struct AngleParams {
     pub extreme_tolerance_px: f32,
     /// Two corners closer than this (px) cannot span a face edge.
     pub min_edge_px: f32,
+    /// Half width of the band along the mask outline whose gradients the
+    /// edge histogram uses, px.
+    pub band_px: u32,
 }
 
 impl Default for AngleParams {
@@ -38,6 +46,7 @@ impl Default for AngleParams {
             corner_merge_px: 3.0,
             extreme_tolerance_px: 2.0,
             min_edge_px: 5.0,
+            band_px: 2,
         }
     }
 }
@@ -57,6 +66,8 @@ pub enum AngleFailure {
     TooFewCorners { corners: usize },
     /// The mask has too few pixels to have a shape.
     EmptyMask,
+    /// No image gradient along the mask outline (no contrast).
+    NoEdges,
 }
 
 /// Fold an angle in degrees into [0, 90).
@@ -75,10 +86,11 @@ pub fn error_mod90(a: f32, b: f32) -> f32 {
     d.min(90.0 - d)
 }
 
-/// Estimate with the chosen estimator from an instance's mask and its
-/// Harris candidates; `scratch` is reused between calls.
+/// Estimate with the chosen estimator from the image, an instance's mask
+/// and its Harris candidates; `scratch` is reused between calls.
 pub fn estimate(
     params: &AngleParams,
+    image: GrayView<'_>,
     mask: &Mask,
     corners: &[Corner],
     scratch: &mut AngleScratch,
@@ -86,6 +98,7 @@ pub fn estimate(
     match params.estimator {
         AngleEstimator::Reference => reference_angle(params, corners, scratch),
         AngleEstimator::MinAreaRect => min_area_rect_angle(mask, scratch),
+        AngleEstimator::EdgeHistogram => edge_histogram_angle(params, image, mask, scratch),
     }
 }
 
@@ -96,6 +109,7 @@ pub struct AngleScratch {
     slot: Vec<usize>,
     blobs: Vec<[f64; 3]>,
     points: Vec<[f64; 2]>,
+    bins: Vec<f64>,
     hull: Vec<[f64; 2]>,
 }
 
@@ -261,6 +275,99 @@ pub fn min_area_rect_angle(
     Ok(edge_angle(at(lo_e, lo_n), at(hi_e, lo_n)))
 }
 
+/// Histogram of edge orientations: the Sobel gradient of every image pixel
+/// within `band_px` of the mask outline (a pixel whose membership differs
+/// from that of a pixel `band_px` away in one of 8 directions), its
+/// direction folded into [0, 90) (a square's four edge normals coincide
+/// there) and weighted by the squared gradient magnitude, into 1-degree
+/// bins. The fullest bin after a 5-bin circular smoothing is the coarse
+/// angle; the weighted circular mean (over `4 theta`) of the gradients
+/// within 10 degrees of it is the estimate. The returned edge runs from the
+/// mask centroid along the estimated direction.
+pub fn edge_histogram_angle(
+    params: &AngleParams,
+    image: GrayView<'_>,
+    mask: &Mask,
+    scratch: &mut AngleScratch,
+) -> Result<EdgeAngle, AngleFailure> {
+    let centre = mask.centroid().ok_or(AngleFailure::EmptyMask)?;
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    let r = i64::from(params.band_px.max(1));
+    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && mask.contains(x as u32, y as u32);
+    let px = |x: i64, y: i64| f64::from(image.data()[(y * w + x) as usize]);
+    let bb = mask.bbox();
+    let samples = &mut scratch.points;
+    samples.clear();
+    for y in (i64::from(bb.y0) - r).max(1)..(i64::from(bb.y1) + r).min(h - 1) {
+        for x in (i64::from(bb.x0) - r).max(1)..(i64::from(bb.x1) + r).min(w - 1) {
+            let here = inside(x, y);
+            let near_outline = [
+                (-r, 0),
+                (r, 0),
+                (0, -r),
+                (0, r),
+                (-r, -r),
+                (r, r),
+                (-r, r),
+                (r, -r),
+            ]
+            .iter()
+            .any(|&(dx, dy)| inside(x + dx, y + dy) != here);
+            if !near_outline {
+                continue;
+            }
+            let gx = px(x + 1, y - 1) + 2.0 * px(x + 1, y) + px(x + 1, y + 1)
+                - px(x - 1, y - 1)
+                - 2.0 * px(x - 1, y)
+                - px(x - 1, y + 1);
+            let gy = px(x - 1, y + 1) + 2.0 * px(x, y + 1) + px(x + 1, y + 1)
+                - px(x - 1, y - 1)
+                - 2.0 * px(x, y - 1)
+                - px(x + 1, y - 1);
+            let weight = gx * gx + gy * gy;
+            if weight > 0.0 {
+                samples.push([f64::from(fold90(gy.atan2(gx).to_degrees() as f32)), weight]);
+            }
+        }
+    }
+    let bins = &mut scratch.bins;
+    bins.clear();
+    bins.resize(90, 0.0);
+    for &[deg, weight] in samples.iter() {
+        bins[(deg as usize).min(89)] += weight;
+    }
+    let smoothed = |i: usize| -> f64 {
+        [(-2i64, 1.0), (-1, 2.0), (0, 3.0), (1, 2.0), (2, 1.0)]
+            .iter()
+            .map(|&(d, k)| k * bins[(i as i64 + d).rem_euclid(90) as usize])
+            .sum()
+    };
+    let peak =
+        (0..90).map(|i| (i, smoothed(i))).fold(
+            (0, 0.0),
+            |best, (i, v)| if v > best.1 { (i, v) } else { best },
+        );
+    if peak.1 <= 0.0 {
+        return Err(AngleFailure::NoEdges);
+    }
+    let coarse = peak.0 as f32 + 0.5;
+    let (mut c, mut s) = (0.0, 0.0);
+    for &[deg, weight] in samples.iter() {
+        if error_mod90(deg as f32, coarse) <= 10.0 {
+            let a = (4.0 * deg).to_radians();
+            c += weight * a.cos();
+            s += weight * a.sin();
+        }
+    }
+    let deg = fold90((s.atan2(c).to_degrees() / 4.0) as f32);
+    let len = (mask.area() as f32).sqrt() / 2.0;
+    let (sin, cos) = deg.to_radians().sin_cos();
+    Ok(EdgeAngle {
+        deg,
+        edge: [centre, [centre[0] + len * cos, centre[1] + len * sin]],
+    })
+}
+
 /// Convex hull of `pts` (sorted in place) into `hull` (Andrew's monotone
 /// chain), without collinear points.
 fn convex_hull(pts: &mut [[f64; 2]], hull: &mut Vec<[f64; 2]>) {
@@ -385,15 +492,16 @@ pub(crate) mod tests {
         }
     }
 
-    /// Both estimators on one square: `(reference, min-area)` errors mod 90,
-    /// `None` where the estimator failed.
-    fn errors(side: f32, deg: f32, noisy: bool) -> (Option<f32>, Option<f32>) {
+    /// The estimators on one square: `[reference, min-area, edge histogram]`
+    /// errors mod 90, `None` where the estimator failed.
+    fn errors(side: f32, deg: f32, noisy: bool) -> [Option<f32>; 3] {
         let n = (side * 2.0) as usize;
         let c = n as f32 / 2.0 - 0.3;
         let (grey, outline) = if noisy { (24.0, 1.5) } else { (0.0, 0.0) };
         let scene = render_noisy(n, n, &[(c, c + 0.2, side, deg)], grey, outline);
         let mut harris = Harris::new(HarrisParams::default()).unwrap();
-        harris.response(GrayView::new(scene.width, scene.height, &scene.image).unwrap());
+        let image = GrayView::new(scene.width, scene.height, &scene.image).unwrap();
+        harris.response(image);
         let mut cands = Vec::new();
         harris.candidates(&mut cands);
         let mut per = Vec::new();
@@ -403,8 +511,9 @@ pub(crate) mod tests {
         let reference = reference_angle(&params, &per[0], &mut scratch).ok();
         let mask = &scene.instances[0].mask;
         let min_area = min_area_rect_angle(mask, &mut scratch).ok();
+        let edges = edge_histogram_angle(&params, image, mask, &mut scratch).ok();
         let err = |a: Option<EdgeAngle>| a.map(|a| error_mod90(a.deg, deg));
-        (err(reference), err(min_area))
+        [err(reference), err(min_area), err(edges)]
     }
 
     #[test]
@@ -466,25 +575,21 @@ pub(crate) mod tests {
         println!("side px | scene | estimator | mean err deg | max err deg | failures (of 90)");
         for noisy in [false, true] {
             for side in [24.0f32, 48.0] {
-                let (mut r, mut m) = (Vec::new(), Vec::new());
-                for i in 0..90 {
-                    let (er, em) = errors(side, i as f32 + 0.37, noisy);
-                    r.push(er);
-                    m.push(em);
-                }
+                let runs: Vec<[Option<f32>; 3]> = (0..90)
+                    .map(|i| errors(side, i as f32 + 0.37, noisy))
+                    .collect();
                 let scene = if noisy { "noisy" } else { "clean" };
-                for (name, errs) in [("reference", &r), ("min-area", &m)] {
-                    let ok: Vec<f32> = errs.iter().flatten().copied().collect();
+                for (k, name) in ["reference", "min-area", "edge-hist"].iter().enumerate() {
+                    let ok: Vec<f32> = runs.iter().filter_map(|r| r[k]).collect();
                     let mean = ok.iter().sum::<f32>() / ok.len().max(1) as f32;
                     let max = ok.iter().copied().fold(0.0, f32::max);
-                    let fails = errs.len() - ok.len();
+                    let fails = runs.len() - ok.len();
                     println!("{side:7} | {scene} | {name:9} | {mean:12.2} | {max:11.2} | {fails}");
+                    if k > 0 {
+                        assert_eq!(fails, 0, "{name} failed at side {side}");
+                        assert!(max < 3.0, "{name} max error {max} at side {side}");
+                    }
                 }
-                let max_m = m
-                    .iter()
-                    .map(|e| e.expect("min-area never fails"))
-                    .fold(0.0, f32::max);
-                assert!(max_m < 3.0, "min-area max error {max_m} at side {side}");
             }
         }
     }

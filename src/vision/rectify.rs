@@ -4,15 +4,16 @@
 //! [`Rectification::new`] follows OpenCV's algorithm (flags = 0, i.e. without
 //! `CALIB_ZERO_DISPARITY`): each camera is rotated half-way towards the
 //! other, then both so that the baseline is the new x axis; the common focal
-//! length is the smaller vertical focal length, corrected for barrel
-//! distortion; each principal point is put where the image centre lands.
+//! length is the mean vertical focal length (scaled by `alpha`); each
+//! principal point is put where the image centre lands.
 //! We keep each camera's own horizontal principal point because the rig's
 //! cameras are converged on the bin: with a shared one (zero disparity at
 //! infinity) the bin would be pushed out of both rectified views.
 //! `alpha` is OpenCV's free scaling: 0 keeps only valid pixels, 1 keeps
-//! every source pixel, a negative value keeps the focal length unscaled
-//! (OpenCV's default, -1). We use 0 by default so that no matcher effort
-//! goes into black borders.
+//! every source pixel, a negative value keeps the mean focal length
+//! (OpenCV's default, -1). We use -1 ([`DEFAULT_ALPHA`]): on a converged rig
+//! the left principal point falls outside the image, where OpenCV's scaling
+//! rule (which assumes it inside) zooms the view off the bin.
 //!
 //! `R1`, `R2` rotate left/right camera coordinates into the rectified
 //! frames, `P1`, `P2` project rectified coordinates (`P2` carries
@@ -23,6 +24,9 @@ use calib::{Camera, StereoRig};
 use nalgebra::{Matrix3, Matrix3x4, Matrix4, Point2, Point3, Rotation3, Vector3};
 
 use super::stereo::{Band, Roi};
+
+/// The free scaling the controller uses (see the module docs).
+pub const DEFAULT_ALPHA: f64 = -1.0;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RectifyError {
@@ -167,18 +171,8 @@ impl Rectification {
         let t_new = r2 * t;
 
         let (nx, ny) = (f64::from(l.width), f64::from(l.height));
-        let mut f = [l, r]
-            .iter()
-            .map(|cam| {
-                let k1 = cam.distortion.k1;
-                let fy = cam.intrinsics.fy;
-                if k1 < 0.0 {
-                    fy * (1.0 + k1 * (nx * nx + ny * ny) / (4.0 * nx * nx))
-                } else {
-                    fy
-                }
-            })
-            .fold(f64::MAX, f64::min);
+        // Current OpenCV takes the mean of the two vertical focal lengths.
+        let mut f = (l.intrinsics.fy + r.intrinsics.fy) / 2.0;
         // Principal points: where the image corners' centroid lands.
         let mut cc = [Point2::origin(); 2];
         for (k, (cam, rk)) in [(l, &r1), (r, &r2)].into_iter().enumerate() {

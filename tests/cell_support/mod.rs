@@ -5,6 +5,7 @@
 use pickcell::cell::{
     Action, Cell, CellConfig, Command, Event, Millis, PickTarget, Pose, State, ToolKind,
 };
+use pickcell::replay::RotatingLog;
 
 pub const TARGET: PickTarget = PickTarget {
     workpiece: 4,
@@ -30,6 +31,8 @@ pub struct Sim {
     /// Counts the scripted perception reports.
     pub in_bin: u16,
     pub in_tray: u16,
+    /// Where every step is recorded, as the controller does.
+    pub log: Option<RotatingLog>,
 }
 
 impl Sim {
@@ -47,6 +50,7 @@ impl Sim {
             next_frame: 1,
             in_bin: 5,
             in_tray: 0,
+            log: None,
         }
     }
 
@@ -65,6 +69,10 @@ impl Sim {
                 Action::Plan { frame_seq, epoch } => self.plan_req = Some((frame_seq, epoch)),
                 _ => {}
             }
+        }
+        if let Some(log) = &mut self.log {
+            log.record(self.now, &event, &actions, &self.cell)
+                .expect("recording a step");
         }
         self.steps.push((self.now, event, actions.clone()));
         actions

@@ -57,29 +57,30 @@ pub enum FaultsError {
     Invalid { origin: String, kind: String, problem: String },
 }
 
-/// When a reply fault strikes.
+/// When a reply fault strikes: on the `nth` reply (1-based), or on each
+/// reply with `probability`. Exactly one of the two is given.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
-#[serde(untagged)]
-pub enum Trigger {
-    Nth { nth: u64 },
-    Probability { probability: f64 },
+#[serde(deny_unknown_fields)]
+pub struct Trigger {
+    pub nth: Option<u64>,
+    pub probability: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Fault {
     DropReply {
-        #[serde(flatten)]
-        trigger: Trigger,
+        nth: Option<u64>,
+        probability: Option<f64>,
         bytes: Option<usize>,
     },
     CorruptReply {
-        #[serde(flatten)]
-        trigger: Trigger,
+        nth: Option<u64>,
+        probability: Option<f64>,
     },
     DelayReply {
-        #[serde(flatten)]
-        trigger: Trigger,
+        nth: Option<u64>,
+        probability: Option<f64>,
         delay_s: f64,
     },
     Silence {
@@ -104,6 +105,15 @@ pub enum Fault {
 }
 
 impl Fault {
+    fn trigger(&self) -> Option<Trigger> {
+        match *self {
+            Fault::DropReply { nth, probability, .. }
+            | Fault::CorruptReply { nth, probability }
+            | Fault::DelayReply { nth, probability, .. } => Some(Trigger { nth, probability }),
+            _ => None,
+        }
+    }
+
     fn name(&self) -> &'static str {
         match self {
             Fault::DropReply { .. } => "drop_reply",
@@ -130,10 +140,8 @@ impl Fault {
 
     fn check(&self, origin: &str) -> Result<(), FaultsError> {
         let problem = match *self {
-            Fault::DropReply { trigger, .. } | Fault::CorruptReply { trigger } | Fault::DelayReply { trigger, .. }
-                if !trigger.is_valid() =>
-            {
-                Some("probability must be within 0..=1 and nth at least 1")
+            _ if self.trigger().is_some_and(|t| !t.is_valid()) => {
+                Some("give either nth (at least 1) or probability (within 0..=1)")
             }
             Fault::DelayReply { delay_s, .. } if !(delay_s >= 0.0) => Some("delay_s must be >= 0"),
             Fault::PowerCycle { off_s, .. } if !(off_s >= 0.0) => Some("off_s must be >= 0"),
@@ -155,9 +163,10 @@ impl Fault {
 
 impl Trigger {
     fn is_valid(&self) -> bool {
-        match *self {
-            Trigger::Nth { nth } => nth >= 1,
-            Trigger::Probability { probability } => (0.0..=1.0).contains(&probability),
+        match (self.nth, self.probability) {
+            (Some(nth), None) => nth >= 1,
+            (None, Some(p)) => (0.0..=1.0).contains(&p),
+            _ => false,
         }
     }
 }
@@ -249,15 +258,16 @@ impl Faults {
     pub fn on_reply(&mut self) -> (ReplyAction, Option<String>) {
         self.replies += 1;
         for fault in &self.reply {
-            let (trigger, action) = match *fault {
-                Fault::DropReply { trigger, bytes } => (trigger, ReplyAction::Drop { bytes: bytes.unwrap_or(usize::MAX) }),
-                Fault::CorruptReply { trigger } => (trigger, ReplyAction::Corrupt),
-                Fault::DelayReply { trigger, delay_s } => (trigger, ReplyAction::Delay { s: delay_s }),
+            let action = match *fault {
+                Fault::DropReply { bytes, .. } => ReplyAction::Drop { bytes: bytes.unwrap_or(usize::MAX) },
+                Fault::CorruptReply { .. } => ReplyAction::Corrupt,
+                Fault::DelayReply { delay_s, .. } => ReplyAction::Delay { s: delay_s },
                 _ => continue,
             };
-            let strikes = match trigger {
-                Trigger::Nth { nth } => nth == self.replies,
-                Trigger::Probability { probability } => self.rng.random_bool(probability),
+            let strikes = match fault.trigger() {
+                Some(Trigger { nth: Some(nth), .. }) => nth == self.replies,
+                Some(Trigger { probability: Some(p), .. }) => self.rng.random_bool(p),
+                _ => false,
             };
             if strikes {
                 return (action, Some(format!("{} on reply {}", fault.name(), self.replies)));
@@ -335,6 +345,8 @@ mod tests {
     fn bad_specs_name_the_problem() {
         let err = Faults::parse_spec(r#"kind = "stall_joint", at_s = 1.0, joint = 7"#).unwrap_err();
         assert!(err.to_string().contains("joint must be 1..4"), "{err}");
+        let err = Faults::parse_spec(r#"kind = "drop_reply""#).unwrap_err();
+        assert!(err.to_string().contains("either nth"), "{err}");
         let err = Faults::parse_spec(r#"kind = "explode""#).unwrap_err();
         assert!(err.to_string().contains("explode"), "{err}");
     }

@@ -6,4 +6,5 @@ pub mod events;
 pub mod faults;
 pub mod render;
 pub mod scene;
+pub mod serve;
 pub mod world;

@@ -1,6 +1,5 @@
 use super::*;
 use calib::{Distortion, Intrinsics, Transform};
-use nalgebra::Isometry3;
 use serde_json::Value;
 
 const FIXTURE: &str = include_str!("../../../bench/fixtures/rectify_opencv.json");
@@ -63,15 +62,34 @@ fn fixture_rig() -> (StereoRig, Value) {
         ],
         translation_mm: [t[0], t[1], t[2]],
     };
+    // The fixture's world has z along the viewing direction with the bin
+    // 300 mm away; the cell frame has z up from the bin floor.
+    let rw = matrix(&fix["left_world_to_camera"]);
+    let c: Vec<f64> = fix["left_centre"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let flip = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+    let rw = Matrix3::new(
+        rw[0][0], rw[0][1], rw[0][2], rw[1][0], rw[1][1], rw[1][2], rw[2][0], rw[2][1], rw[2][2],
+    );
+    let m = flip * rw.transpose();
+    let pos = flip * Vector3::new(c[0], c[1], c[2]) + Vector3::new(0.0, 0.0, 300.0);
+    let cell_from_left = Transform {
+        rotation: [
+            [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+            [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+            [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+        ],
+        translation_mm: [pos.x, pos.y, pos.z],
+    };
     let rig = StereoRig {
         left: camera(&fix, "k1", "d1"),
         right: camera(&fix, "k2", "d2"),
         right_from_left: stereo.isometry().unwrap(),
-        // Looking straight down from 300 mm above the stage.
-        cell_from_left: Isometry3::new(
-            Vector3::new(0.0, 0.0, 300.0),
-            Vector3::new(std::f64::consts::PI, 0.0, 0.0),
-        ),
+        cell_from_left: cell_from_left.isometry().unwrap(),
         stage_z_mm: 0.0,
     };
     (rig, fix)
@@ -112,7 +130,7 @@ fn matches_opencv_stereo_rectify() {
 #[test]
 fn rectified_rows_agree_and_the_volume_is_in_the_band() {
     let (rig, _) = fixture_rig();
-    let mut rect = Rectification::new(&rig, 0.0).unwrap();
+    let mut rect = Rectification::new(&rig, -1.0).unwrap();
     let volume = WorkingVolume::rectangle([0.0, 0.0], [120.0, 100.0], 0.0, 20.0);
     let (band, roi) = rect.fit_working_volume(&rig, &volume, 4.0).unwrap();
     assert_eq!(band.dmin, 4);
@@ -150,7 +168,7 @@ fn rectified_rows_agree_and_the_volume_is_in_the_band() {
 #[test]
 fn the_remap_table_moves_a_dot_to_its_rectified_place() {
     let (rig, _) = fixture_rig();
-    let rect = Rectification::new(&rig, 0.0).unwrap();
+    let rect = Rectification::new(&rig, -1.0).unwrap();
     let (left_map, _) = rect.maps(&rig);
     let p_left = rig
         .cell_from_left

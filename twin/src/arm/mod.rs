@@ -320,8 +320,12 @@ impl Arm {
         }
     }
 
+    pub fn tool_kind(&self) -> ToolKind {
+        self.config.tool
+    }
+
     /// Whether the tool is sucking or gripping.
-    fn tool_active(&self) -> bool {
+    pub fn tool_active(&self) -> bool {
         let state = match self.config.tool {
             ToolKind::SuctionCup => self.suction,
             ToolKind::Gripper => self.gripper,

@@ -20,6 +20,9 @@ pub mod pfm;
 pub mod solid;
 pub mod texture;
 
+#[cfg(test)]
+mod tests;
+
 use calib::{Camera, StereoRig};
 use nalgebra::{Isometry3, Matrix3, Point2, Point3, Translation3, Vector3};
 use rayon::prelude::*;
