@@ -42,9 +42,10 @@ def batch(rng, images, faces, cores, n):
         # Scale jitter of +-12 % stands for layer height and lens spread.
         s = math.exp(rng.uniform(-0.12, 0.12))
         c = int(CROP / s) // 2 * 2
-        # Most crops hold workpieces: the bin is mostly empty floor.
+        # Half the crops hold workpieces (the bin is mostly empty floor), half
+        # fall anywhere, so that walls and corners are seen as background.
         fy, fx = np.nonzero(faces[i])
-        if len(fy) and rng.random() < 0.8:
+        if len(fy) and rng.random() < 0.5:
             k = rng.integers(len(fy))
             y = 2 * fy[k] - rng.integers(c // 8, c - c // 8)
             x = 2 * fx[k] - rng.integers(c // 8, c - c // 8)

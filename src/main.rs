@@ -11,6 +11,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The camera service: capture both cameras and publish stereo pairs.
+    Camera(cli::camera::Args),
     /// Check a cell configuration file and print the effective configuration.
     Config(cli::config::Args),
     /// Tools for the technicians' maintenance console (PIN hashing).
@@ -23,6 +25,8 @@ enum Command {
     Replay(cli::replay::Args),
     /// Find the workpieces' top faces in a left image (instance segmentation).
     Segment(cli::segment::Args),
+    /// Match a stereo pair into a disparity map (fixed-point census + SGM).
+    Stereo(cli::stereo::Args),
     /// Measure a pipeline stage's speed and quality.
     Bench(cli::bench::Args),
     /// The digital twin of the cell: render scenes, make training data.
@@ -32,12 +36,14 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Camera(args) => cli::camera::run(args),
         Command::Config(args) => cli::config::run(args),
         Command::Console(args) => cli::console::run(args),
         Command::Dobot(args) => cli::dobot::run(args),
         Command::Service(args) => cli::service::run(args),
         Command::Replay(args) => cli::replay::run(args),
         Command::Segment(args) => cli::segment::run(args),
+        Command::Stereo(args) => cli::stereo::run(args),
         Command::Bench(args) => cli::bench::run(args),
         Command::Twin(args) => cli::twin::run(args),
     };

@@ -10,18 +10,27 @@
 
 use std::path::Path;
 
-use nalgebra::{Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 use serde::{Deserialize, Serialize};
 
 /// Why a calibration could not be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
     #[error("{path}: {key}: {message}")]
-    Invalid { path: String, key: String, message: String },
+    Invalid {
+        path: String,
+        key: String,
+        message: String,
+    },
 }
 
 /// Pinhole intrinsics in pixels.
@@ -150,7 +159,10 @@ impl Transform {
         }
         let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
         let t = self.translation_mm;
-        Ok(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), rot))
+        Ok(Isometry3::from_parts(
+            Translation3::new(t[0], t[1], t[2]),
+            rot,
+        ))
     }
 }
 
@@ -194,7 +206,13 @@ impl StereoRig {
             width: 1280,
             height: 1024,
             intrinsics: Intrinsics { fx, fy: fx, cx, cy },
-            distortion: Distortion { k1, k2: 0.12, p1, p2: -0.0003, k3: 0.0 },
+            distortion: Distortion {
+                k1,
+                k2: 0.12,
+                p1,
+                p2: -0.0003,
+                k3: 0.0,
+            },
         };
         // Looking straight down: camera z = -cell z, x = cell x, y = -cell y.
         let down = Rotation3::from_matrix_unchecked(Matrix3::new(
@@ -239,13 +257,19 @@ impl StereoRig {
         for (key, cam) in [("left", &file.left), ("right", &file.right)] {
             let i = cam.intrinsics;
             if !(i.fx > 0.0 && i.fy > 0.0) || cam.width == 0 || cam.height == 0 {
-                return Err(invalid(key, "focal lengths and image size must be positive".into()));
+                return Err(invalid(
+                    key,
+                    "focal lengths and image size must be positive".into(),
+                ));
             }
         }
         Ok(StereoRig {
             left: file.left,
             right: file.right,
-            right_from_left: file.stereo.isometry().map_err(|m| invalid("stereo.rotation", m))?,
+            right_from_left: file
+                .stereo
+                .isometry()
+                .map_err(|m| invalid("stereo.rotation", m))?,
             cell_from_left: file
                 .cell_from_left
                 .isometry()
@@ -297,14 +321,28 @@ mod tests {
         let cam = Camera {
             width: 1280,
             height: 1024,
-            intrinsics: Intrinsics { fx: 2000.0, fy: 2000.0, cx: 640.0, cy: 512.0 },
-            distortion: Distortion { k1: -0.1, k2: 0.05, p1: 0.001, p2: -0.0005, k3: 0.0 },
+            intrinsics: Intrinsics {
+                fx: 2000.0,
+                fy: 2000.0,
+                cx: 640.0,
+                cy: 512.0,
+            },
+            distortion: Distortion {
+                k1: -0.1,
+                k2: 0.05,
+                p1: 0.001,
+                p2: -0.0005,
+                k3: 0.0,
+            },
         };
         StereoRig {
             left: cam,
             right: cam,
             right_from_left: Isometry3::translation(-160.0, 0.0, 0.0),
-            cell_from_left: Isometry3::new(Vector3::new(200.0, 130.0, 240.0), Vector3::new(std::f64::consts::PI, 0.0, 0.0)),
+            cell_from_left: Isometry3::new(
+                Vector3::new(200.0, 130.0, 240.0),
+                Vector3::new(std::f64::consts::PI, 0.0, 0.0),
+            ),
             stage_z_mm: -60.0,
         }
     }
@@ -314,8 +352,17 @@ mod tests {
         let rig = rig();
         let back = StereoRig::from_toml_str(&rig.to_toml_string(), "mem").unwrap();
         assert_eq!(back.left, rig.left);
-        assert!((back.right_from_left.translation.vector - rig.right_from_left.translation.vector).norm() < 1e-9);
-        assert!(back.cell_from_left.rotation.angle_to(&rig.cell_from_left.rotation) < 1e-9);
+        assert!(
+            (back.right_from_left.translation.vector - rig.right_from_left.translation.vector)
+                .norm()
+                < 1e-9
+        );
+        assert!(
+            back.cell_from_left
+                .rotation
+                .angle_to(&rig.cell_from_left.rotation)
+                < 1e-9
+        );
     }
 
     #[test]
@@ -327,8 +374,12 @@ mod tests {
         assert!((l - Point2::new(639.5, 511.5)).norm() < 1e-6, "{l}");
         assert!((r - Point2::new(642.0, 509.0)).norm() < 1e-6, "{r}");
         // Cell +x is image right, cell +y is image up.
-        let (lx, _) = rig.project_cell(&(target + Vector3::new(10.0, 0.0, 0.0))).unwrap();
-        let (ly, _) = rig.project_cell(&(target + Vector3::new(0.0, 10.0, 0.0))).unwrap();
+        let (lx, _) = rig
+            .project_cell(&(target + Vector3::new(10.0, 0.0, 0.0)))
+            .unwrap();
+        let (ly, _) = rig
+            .project_cell(&(target + Vector3::new(0.0, 10.0, 0.0)))
+            .unwrap();
         assert!(lx.x > l.x + 50.0 && ly.y < l.y - 50.0);
     }
 
@@ -351,8 +402,12 @@ mod tests {
 
     #[test]
     fn a_skewed_rotation_is_rejected_with_its_key() {
-        let text = rig().to_toml_string().replacen("rotation = [[1.0", "rotation = [[1.5", 1);
-        let err = StereoRig::from_toml_str(&text, "calib.toml").unwrap_err().to_string();
+        let text = rig()
+            .to_toml_string()
+            .replacen("rotation = [[1.0", "rotation = [[1.5", 1);
+        let err = StereoRig::from_toml_str(&text, "calib.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("calib.toml: stereo.rotation"), "{err}");
     }
 }

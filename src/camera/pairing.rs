@@ -37,7 +37,11 @@ pub struct Pairer {
 
 impl Pairer {
     pub fn new(tolerance_us: u64) -> Pairer {
-        Pairer { tolerance_us, left: None, right: None }
+        Pairer {
+            tolerance_us,
+            left: None,
+            right: None,
+        }
     }
 
     /// Offer a newly captured frame of `side` taken at `stamp_us`.
@@ -50,8 +54,14 @@ impl Pairer {
             Some(o) if o.abs_diff(stamp_us) <= self.tolerance_us => {
                 *mine = None;
                 match side {
-                    Side::Left => Pairing::Pair { left_us: stamp_us, right_us: o },
-                    Side::Right => Pairing::Pair { left_us: o, right_us: stamp_us },
+                    Side::Left => Pairing::Pair {
+                        left_us: stamp_us,
+                        right_us: o,
+                    },
+                    Side::Right => Pairing::Pair {
+                        left_us: o,
+                        right_us: stamp_us,
+                    },
                 }
             }
             Some(o) if o < stamp_us => {
@@ -64,7 +74,9 @@ impl Pairer {
                 // tolerance; this frame can never pair, so keep the other.
                 *other = Some(o);
                 *mine = None;
-                Pairing::PendingDropped { dropped_us: stamp_us }
+                Pairing::PendingDropped {
+                    dropped_us: stamp_us,
+                }
             }
             None => {
                 *mine = Some(stamp_us);
@@ -84,7 +96,13 @@ mod tests {
         for i in 0..5u64 {
             let t = 1_000_000 + i * 33_333;
             assert_eq!(p.offer(Side::Left, t), Pairing::Pending);
-            assert_eq!(p.offer(Side::Right, t + 40), Pairing::Pair { left_us: t, right_us: t + 40 });
+            assert_eq!(
+                p.offer(Side::Right, t + 40),
+                Pairing::Pair {
+                    left_us: t,
+                    right_us: t + 40
+                }
+            );
         }
     }
 
@@ -93,15 +111,37 @@ mod tests {
         let mut p = Pairer::new(2_000);
         assert_eq!(p.offer(Side::Left, 100_000), Pairing::Pending);
         // The right camera missed that exposure; its next frame is much later.
-        assert_eq!(p.offer(Side::Right, 133_000), Pairing::PendingDropped { dropped_us: 100_000 });
-        assert_eq!(p.offer(Side::Left, 133_500), Pairing::Pair { left_us: 133_500, right_us: 133_000 });
+        assert_eq!(
+            p.offer(Side::Right, 133_000),
+            Pairing::PendingDropped {
+                dropped_us: 100_000
+            }
+        );
+        assert_eq!(
+            p.offer(Side::Left, 133_500),
+            Pairing::Pair {
+                left_us: 133_500,
+                right_us: 133_000
+            }
+        );
     }
 
     #[test]
     fn a_late_frame_older_than_the_other_side_is_dropped() {
         let mut p = Pairer::new(2_000);
         assert_eq!(p.offer(Side::Right, 200_000), Pairing::Pending);
-        assert_eq!(p.offer(Side::Left, 150_000), Pairing::PendingDropped { dropped_us: 150_000 });
-        assert_eq!(p.offer(Side::Left, 199_000), Pairing::Pair { left_us: 199_000, right_us: 200_000 });
+        assert_eq!(
+            p.offer(Side::Left, 150_000),
+            Pairing::PendingDropped {
+                dropped_us: 150_000
+            }
+        );
+        assert_eq!(
+            p.offer(Side::Left, 199_000),
+            Pairing::Pair {
+                left_us: 199_000,
+                right_us: 200_000
+            }
+        );
     }
 }

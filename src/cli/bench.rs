@@ -14,10 +14,13 @@ pub struct Args {
 pub enum Stage {
     /// Segmentation: tract speed on one core, and quality on a twin dataset.
     Segment(super::segment::BenchArgs),
+    /// Stereo: matcher time per frame on a pair, 1 and 2 threads (JSON).
+    Stereo(super::stereo::BenchArgs),
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.stage {
         Stage::Segment(a) => super::segment::bench(a),
+        Stage::Stereo(a) => super::stereo::bench(a),
     }
 }

@@ -1,12 +1,14 @@
 //! Subcommands of the `pickcell` binary. Each module owns its clap `Args`
 //! and a `run` function; `main.rs` only dispatches.
 
+pub mod camera;
 pub mod config;
 pub mod console;
 pub mod dobot;
 pub mod replay;
 pub mod segment;
 pub mod service;
+pub mod stereo;
 pub mod twin;
 pub mod twin_render;
 pub mod bench;

@@ -253,7 +253,8 @@ pub struct BenchArgs {
     /// Timed runs on --image after three warm-up runs.
     #[arg(long, default_value_t = 50)]
     pub runs: usize,
-    /// Write every missed or spurious face here (overlays), for a look.
+    /// Write an overlay of every image with a missed or spurious face here,
+    /// and list those faces on stdout.
     #[arg(long)]
     pub failures: Option<PathBuf>,
 }
@@ -542,6 +543,7 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
             faces.push(face);
         }
         let mut pred_matched = vec![false; n_pred + 1];
+        let mut notes = String::new();
         for face in &faces {
             let best = (1..=n_pred)
                 .map(|id| {
@@ -561,15 +563,29 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                 pred_matched[id] = true;
                 let small = seg.instances[id - 1].class == CubeClass::Edge5;
                 report.class_right += usize::from(small == face.small);
+            } else {
+                let iou = best.map_or(0.0, |b| b.1);
+                notes += &format!(" missed(area {} best IoU {iou:.2})", face.area);
             }
+        }
+        for inst in seg
+            .instances
+            .iter()
+            .filter(|i| !pred_matched[i.id as usize])
+        {
+            notes += &format!(
+                " spurious(id {} area {} score {:.2})",
+                inst.id,
+                inst.mask.area(),
+                inst.score
+            );
         }
         report.predictions += n_pred;
         report.true_positives += pred_matched.iter().filter(|m| **m).count();
         report.images += 1;
-        let missed = faces.len() - pred_matched.iter().filter(|m| **m).count();
-        let spurious = n_pred - pred_matched.iter().filter(|m| **m).count();
         if let Some(fail_dir) = &args.failures {
-            if missed + spurious > 0 {
+            if !notes.is_empty() {
+                println!("image {} ({}):{notes}", img.id, img.file_name);
                 std::fs::create_dir_all(fail_dir)
                     .with_context(|| format!("creating {}", fail_dir.display()))?;
                 let out = fail_dir.join(format!("{:06}.png", img.id));

@@ -78,11 +78,14 @@ fn positive(s: &str) -> Result<f64, String> {
 enum TwinCommand {
     /// Render a scene as the stereo rig sees it, with its ground truth.
     Render(twin_render::RenderArgs),
+    /// Make segmentation training data: random heaps, COCO top-face masks.
+    Dataset(twin_render::DatasetArgs),
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         Some(TwinCommand::Render(args)) => twin_render::run_render(args),
+        Some(TwinCommand::Dataset(args)) => twin_render::run_dataset(args),
         None => serve(args.serve),
     }
 }

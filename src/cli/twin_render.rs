@@ -89,3 +89,49 @@ pub fn run_render(args: RenderArgs) -> anyhow::Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+/// Make training data for the top-face segmentation: random heaps under
+/// randomised lighting, colours, textures, defects, camera pose, noise and
+/// blur; left images with COCO instance masks of the visible top faces.
+#[derive(clap::Args, Debug)]
+pub struct DatasetArgs {
+    /// Number of images.
+    #[arg(long)]
+    pub count: usize,
+    /// Image i depends only on (seed, i).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory for images/, top_faces/, instances/ and annotations.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Calibration to start from (its pose is jittered per image); default:
+    /// the reference rig.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+}
+
+pub fn run_dataset(args: DatasetArgs) -> anyhow::Result<ExitCode> {
+    let rig = rig_for(&twin_default_world(), args.calib.as_deref())?;
+    let started = Instant::now();
+    let summary = twin::dataset::write_dataset(&args.out, args.count, args.seed, &rig)?;
+    let secs = started.elapsed().as_secs_f64();
+    println!(
+        "wrote {} images with {} top-face annotations into {} in {:.1} s ({:.2} images/s)",
+        summary.images,
+        summary.annotations,
+        args.out.display(),
+        secs,
+        summary.images as f64 / secs
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The empty default cell: the default bin on the default stage.
+fn twin_default_world() -> World {
+    World {
+        stage_z_mm: twin::scene::DEFAULT_STAGE_Z_MM,
+        bin: twin::world::Bin::default(),
+        tray: twin::world::Tray::default(),
+        cubes: Vec::new(),
+    }
+}

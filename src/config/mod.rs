@@ -498,12 +498,11 @@ impl Config {
             }
         };
         let mut config: Config = toml::from_str(text).map_err(|err| {
-            let offset = err.span().map_or(0, |span| span.start);
-            invalid(
-                offset,
-                locate::key_at(text, offset),
-                err.message().to_owned(),
-            )
+            let message = err.message().to_owned();
+            match err.span() {
+                Some(span) => invalid(span.start, locate::key_at(text, span.start), message),
+                None => invalid(0, None, message),
+            }
         })?;
         if let Err(err) = validate::check(&config) {
             let offset = locate::offset_of(text, &err.key);

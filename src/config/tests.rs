@@ -16,7 +16,7 @@ fn error_of(text: &str) -> String {
 fn the_shipped_file_loads_and_spells_out_the_defaults() {
     let config = Config::load(&shipped_path()).unwrap();
     let mut expected = Config::default();
-    expected.resolve_paths(&shipped_path().parent().unwrap().to_owned());
+    expected.resolve_paths(shipped_path().parent().unwrap());
     assert_eq!(config, expected);
     assert_eq!(
         config.calibration.file,

@@ -181,11 +181,13 @@ mod tests {
             ("log 25", Command::Log { count: 25 }),
             ("login 2468", Command::Login { pin: "2468".into() }),
         ];
+        let count = cases.len();
         for (line, command) in cases {
             assert!(COMMANDS.iter().any(|(word, ..)| *word == command.word()));
             assert_eq!(parse(line), Ok(Some(command)), "{line}");
         }
-        assert_eq!(COMMANDS.len(), cases.len() - 1);
+        // `log` appears twice above.
+        assert_eq!(COMMANDS.len(), count - 1);
     }
 
     #[test]

@@ -170,34 +170,25 @@ impl ProductionLog {
 /// the valid prefix. Only the last line may be invalid (torn).
 fn replay(bytes: &[u8], path: &Path) -> Result<(Totals, u64), LogError> {
     let mut totals = Totals::default();
-    let mut offset = 0usize;
-    let mut number = 0usize;
-    while offset < bytes.len() {
-        number += 1;
-        let rest = &bytes[offset..];
-        let (line, next) = match rest.iter().position(|&b| b == b'\n') {
-            Some(end) => (&rest[..end], offset + end + 1),
-            None => (rest, bytes.len()),
-        };
-        let terminated = next <= bytes.len() && bytes[next - 1] == b'\n';
-        let parsed = if terminated {
-            parse_line(line, totals.last_seq + 1)
-        } else {
-            Err("no newline at the end".to_owned())
+    let mut offset = 0;
+    for (index, line) in bytes.split_inclusive(|&b| b == b'\n').enumerate() {
+        let parsed = match line.strip_suffix(b"\n") {
+            Some(body) => parse_line(body, totals.last_seq + 1),
+            None => Err("no newline at the end".to_owned()),
         };
         match parsed {
             Ok(record) => totals.count(totals.last_seq + 1, &record),
-            Err(_) if next == bytes.len() => break,
+            Err(_) if offset + line.len() == bytes.len() => break,
             Err(what) => {
                 return Err(LogError::Corrupt {
                     path: path.to_owned(),
-                    line: number,
+                    line: index + 1,
                     offset: offset as u64,
                     what,
                 })
             }
         }
-        offset = next;
+        offset += line.len();
     }
     Ok((totals, offset as u64))
 }

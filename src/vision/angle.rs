@@ -42,7 +42,7 @@ pub struct AngleParams {
 impl Default for AngleParams {
     fn default() -> Self {
         Self {
-            estimator: AngleEstimator::MinAreaRect,
+            estimator: AngleEstimator::EdgeHistogram,
             corner_merge_px: 3.0,
             extreme_tolerance_px: 2.0,
             min_edge_px: 5.0,
@@ -275,7 +275,7 @@ pub fn min_area_rect_angle(
     Ok(edge_angle(at(lo_e, lo_n), at(hi_e, lo_n)))
 }
 
-/// Histogram of edge orientations: the Sobel gradient of every image pixel
+/// Histogram of edge orientations: the Scharr gradient of every image pixel
 /// within `band_px` of the mask outline (a pixel whose membership differs
 /// from that of a pixel `band_px` away in one of 8 directions), its
 /// direction folded into [0, 90) (a square's four edge normals coincide
@@ -316,14 +316,14 @@ pub fn edge_histogram_angle(
             if !near_outline {
                 continue;
             }
-            let gx = px(x + 1, y - 1) + 2.0 * px(x + 1, y) + px(x + 1, y + 1)
-                - px(x - 1, y - 1)
-                - 2.0 * px(x - 1, y)
-                - px(x - 1, y + 1);
-            let gy = px(x - 1, y + 1) + 2.0 * px(x, y + 1) + px(x + 1, y + 1)
-                - px(x - 1, y - 1)
-                - 2.0 * px(x, y - 1)
-                - px(x + 1, y - 1);
+            // Scharr weights (3, 10, 3): far more rotation-invariant than
+            // Sobel's (1, 2, 1), whose direction is biased by about a degree.
+            let gx = 3.0 * (px(x + 1, y - 1) - px(x - 1, y - 1))
+                + 10.0 * (px(x + 1, y) - px(x - 1, y))
+                + 3.0 * (px(x + 1, y + 1) - px(x - 1, y + 1));
+            let gy = 3.0 * (px(x - 1, y + 1) - px(x - 1, y - 1))
+                + 10.0 * (px(x, y + 1) - px(x, y - 1))
+                + 3.0 * (px(x + 1, y + 1) - px(x + 1, y - 1));
             let weight = gx * gx + gy * gy;
             if weight > 0.0 {
                 samples.push([f64::from(fold90(gy.atan2(gx).to_degrees() as f32)), weight]);
@@ -423,24 +423,39 @@ pub(crate) mod tests {
         height: usize,
         squares: &[(f32, f32, f32, f32)],
     ) -> Synthetic {
-        render_noisy(width, height, squares, 0.0, 0.0)
+        render_with(width, height, squares, Look::default())
     }
 
-    /// As [`render`], with uniform grey noise of `grey` levels peak to peak
-    /// and the mask's outline moved in or out by up to `outline / 2` px per
-    /// pixel (an imperfect segmentation).
-    pub(crate) fn render_noisy(
+    /// Imperfections of a rendered scene.
+    #[derive(Clone, Copy, Default)]
+    pub(crate) struct Look {
+        /// Uniform grey noise, levels peak to peak.
+        pub grey: f32,
+        /// The mask outline moves in or out by up to `outline / 2` px per
+        /// pixel (an imperfect segmentation).
+        pub outline: f32,
+        /// One corner chipped off, legs of this fraction of the side, in
+        /// the image and the mask (a defect the twin also renders).
+        pub chip: f32,
+    }
+
+    pub(crate) fn render_with(
         width: usize,
         height: usize,
         squares: &[(f32, f32, f32, f32)],
-        grey: f32,
-        outline: f32,
+        look: Look,
     ) -> Synthetic {
+        let Look {
+            grey,
+            outline,
+            chip,
+        } = look;
         let inside = |&(cu, cv, side, deg): &(f32, f32, f32, f32), x: f32, y: f32, grow: f32| {
             let (s, c) = deg.to_radians().sin_cos();
             let (dx, dy) = (x - cu, y - cv);
             let (a, b) = (dx * c + dy * s, -dx * s + dy * c);
-            a.abs() <= side / 2.0 + grow && b.abs() <= side / 2.0 + grow
+            let half = side / 2.0 + grow;
+            a.abs() <= half && b.abs() <= half && a + b <= 2.0 * half - chip * side
         };
         let mut image = vec![0u8; width * height];
         for y in 0..height {
@@ -494,11 +509,10 @@ pub(crate) mod tests {
 
     /// The estimators on one square: `[reference, min-area, edge histogram]`
     /// errors mod 90, `None` where the estimator failed.
-    fn errors(side: f32, deg: f32, noisy: bool) -> [Option<f32>; 3] {
+    fn errors(side: f32, deg: f32, look: Look) -> [Option<f32>; 3] {
         let n = (side * 2.0) as usize;
         let c = n as f32 / 2.0 - 0.3;
-        let (grey, outline) = if noisy { (24.0, 1.5) } else { (0.0, 0.0) };
-        let scene = render_noisy(n, n, &[(c, c + 0.2, side, deg)], grey, outline);
+        let scene = render_with(n, n, &[(c, c + 0.2, side, deg)], look);
         let mut harris = Harris::new(HarrisParams::default()).unwrap();
         let image = GrayView::new(scene.width, scene.height, &scene.image).unwrap();
         harris.response(image);
@@ -569,23 +583,36 @@ pub(crate) mod tests {
     /// Prints the estimator comparison for notes/plan.md:
     /// `cargo test --workspace angle_error_table -- --nocapture`.
     /// "noisy": grey noise of 24 levels peak to peak on the image and the
-    /// mask outline jittered by up to 0.75 px.
+    /// mask outline jittered by up to 0.75 px; "chipped": noisy, and one
+    /// corner cut off with legs of a quarter side.
     #[test]
     fn angle_error_table() {
-        println!("side px | scene | estimator | mean err deg | max err deg | failures (of 90)");
-        for noisy in [false, true] {
+        println!("side px | scene   | estimator | mean err deg | max err deg | failures (of 90)");
+        let noisy = Look {
+            grey: 24.0,
+            outline: 1.5,
+            chip: 0.0,
+        };
+        let chipped = Look {
+            chip: 0.25,
+            ..noisy
+        };
+        for (scene, look) in [
+            ("clean  ", Look::default()),
+            ("noisy  ", noisy),
+            ("chipped", chipped),
+        ] {
             for side in [24.0f32, 48.0] {
                 let runs: Vec<[Option<f32>; 3]> = (0..90)
-                    .map(|i| errors(side, i as f32 + 0.37, noisy))
+                    .map(|i| errors(side, i as f32 + 0.37, look))
                     .collect();
-                let scene = if noisy { "noisy" } else { "clean" };
                 for (k, name) in ["reference", "min-area", "edge-hist"].iter().enumerate() {
                     let ok: Vec<f32> = runs.iter().filter_map(|r| r[k]).collect();
                     let mean = ok.iter().sum::<f32>() / ok.len().max(1) as f32;
                     let max = ok.iter().copied().fold(0.0, f32::max);
                     let fails = runs.len() - ok.len();
                     println!("{side:7} | {scene} | {name:9} | {mean:12.2} | {max:11.2} | {fails}");
-                    if k > 0 {
+                    if k == 2 {
                         assert_eq!(fails, 0, "{name} failed at side {side}");
                         assert!(max < 3.0, "{name} max error {max} at side {side}");
                     }

@@ -7,6 +7,7 @@ pub mod fuse;
 pub mod instance;
 pub mod layers;
 pub mod segment;
+pub mod depth;
 pub mod pfm;
 pub mod rectify;
 pub mod stereo;

@@ -282,8 +282,8 @@ impl Rectification {
     }
 
     /// Shift the disparities (see [`Rectification::shift_disparity`]) so
-    /// that the working volume starts at `margin` px, and return its band
-    /// and ROI (see [`Rectification::working_volume`]).
+    /// that the band, widened by `margin`, starts at `margin` px (at least),
+    /// and return the band and ROI (see [`Rectification::working_volume`]).
     pub fn fit_working_volume(
         &mut self,
         rig: &StereoRig,
@@ -291,7 +291,7 @@ impl Rectification {
         margin: f64,
     ) -> Result<(Band, Roi), RectifyError> {
         let (lo, _) = self.disparity_range(rig, volume)?;
-        let shift = (margin - lo).ceil().max(0.0);
+        let shift = (2.0 * margin - lo).ceil().max(0.0);
         if shift > 4000.0 {
             return Err(RectifyError::BandOutOfRange { min: lo, max: lo });
         }

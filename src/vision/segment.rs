@@ -64,9 +64,11 @@ pub struct SegmentConfig {
     pub min_core_cells: u32,
     /// Instances whose mean face probability is below this are dropped.
     pub min_score: f32,
-    /// A face whose square root of area (image pixels) reaches this is a
-    /// 10 mm cube, below it a 5 mm one: the geometric mean of the two sizes
-    /// seen from the cameras' height (about 45 and 22 px).
+    /// An instance whose bounding box's longer side (image pixels) reaches
+    /// this is a 10 mm cube, below it a 5 mm one. The longer side, not the
+    /// area, because a half-hidden cube still shows one whole edge. The
+    /// default suits the reference rig 300 mm above the stage, where a 5 mm
+    /// cube spans about 40-65 px and a 10 mm one 85-130 px.
     pub split_side_px: f32,
 }
 
@@ -78,7 +80,7 @@ impl Default for SegmentConfig {
             core_threshold: 0.5,
             min_core_cells: 2,
             min_score: 0.5,
-            split_side_px: 32.0,
+            split_side_px: 75.0,
         }
     }
 }
@@ -481,7 +483,8 @@ impl Segmenter {
                 x1: t.x1,
                 y1: t.y1,
             };
-            let class = if (t.area as f32).sqrt() >= self.config.split_side_px {
+            let long_side = t.x1.saturating_sub(t.x0).max(t.y1.saturating_sub(t.y0)) as f32;
+            let class = if long_side >= self.config.split_side_px {
                 CubeClass::Edge10
             } else {
                 CubeClass::Edge5

@@ -4,6 +4,7 @@
 pub mod arm;
 pub mod events;
 pub mod faults;
+pub mod dataset;
 pub mod render;
 pub mod scene;
 pub mod serve;

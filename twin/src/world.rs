@@ -69,7 +69,11 @@ pub struct Bin {
 
 impl Default for Bin {
     fn default() -> Self {
-        Bin { size_mm: [120.0, 100.0], wall_mm: 20.0, centre_mm: [200.0, 50.0] }
+        Bin {
+            size_mm: [120.0, 100.0],
+            wall_mm: 20.0,
+            centre_mm: [200.0, 50.0],
+        }
     }
 }
 
@@ -82,7 +86,10 @@ pub struct Tray {
 
 impl Default for Tray {
     fn default() -> Self {
-        Tray { centre_mm: [200.0, -120.0], size_mm: [80.0, 80.0] }
+        Tray {
+            centre_mm: [200.0, -120.0],
+            size_mm: [80.0, 80.0],
+        }
     }
 }
 

@@ -31,7 +31,7 @@ use serde::Deserialize;
 use crate::scene::geometry::OrientedBox;
 use crate::world::{Defect, Place, World};
 use solid::{Face, Material, Solid, CHIP_FACE};
-use texture::{hash3, mottle, unit, value_noise};
+use texture::{hash3, unit, Lattice};
 
 /// A point light, placed relative to the bin centre on the stage (mm).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -313,6 +313,7 @@ struct View<'a> {
     config: &'a RenderConfig,
     bin_min: [f32; 2],
     bin_max: [f32; 2],
+    lattice: Lattice,
 }
 
 struct LightView {
@@ -404,6 +405,7 @@ impl<'a> View<'a> {
             config: &r.config,
             bin_min: [(cx - sx / 2.0) as f32, (cy - sy / 2.0) as f32],
             bin_max: [(cx + sx / 2.0) as f32, (cy + sy / 2.0) as f32],
+            lattice: Lattice::new(r.config.texture_seed),
         }
     }
 
@@ -462,13 +464,13 @@ impl<'a> View<'a> {
         let mut normal = s.local_normal(face);
         let (albedo, id, top) = match &self.looks[i] {
             Some(look) => {
-                let (albedo, bent) = cube_surface(look, s, face, &local);
+                let (albedo, bent) = cube_surface(&self.lattice, look, s, face, &local);
                 normal = bent;
                 (albedo, look.id, face == look.top_face)
             }
             None if s.material == Material::Arm => (0.55, 0, false),
             None => {
-                let m = mottle(p.x * 0.2, p.y * 0.2 + p.z * 0.2, self.config.texture_seed ^ 0xb1);
+                let m = self.lattice.mottle(p.x * 0.2 + 13.0, (p.y + p.z) * 0.2);
                 (self.config.bin_albedo * (1.0 + self.config.texture_contrast * m), 0, false)
             }
         };
@@ -481,16 +483,16 @@ impl<'a> View<'a> {
             && p.x <= self.bin_max[0]
             && p.y >= self.bin_min[1]
             && p.y <= self.bin_max[1];
-        let seed = self.config.texture_seed;
         let c = self.config.texture_contrast;
+        let tex = &self.lattice;
         let albedo = if inside {
             // Moulded plastic: a faint mottle and a fine grain.
-            let grain = value_noise(p.x * 3.0, p.y * 3.0, seed ^ 0x9a) - 0.5;
-            self.config.bin_albedo * (1.0 + c * mottle(p.x * 0.15, p.y * 0.15, seed ^ 0xb1) + 0.3 * c * grain)
+            let grain = tex.noise(p.x * 3.0 + 101.0, p.y * 3.0 + 33.0) - 0.5;
+            self.config.bin_albedo * (1.0 + c * tex.mottle(p.x * 0.15 + 5.0, p.y * 0.15 + 9.0) + 0.3 * c * grain)
         } else {
             // A wooden table: streaks along x, knots across.
-            let streak = mottle(p.x * 0.02, p.y * 0.6, seed ^ 0x57);
-            self.config.stage_albedo * (1.0 + c * (1.5 * streak + 0.5 * mottle(p.x * 0.1, p.y * 0.1, seed)))
+            let streak = tex.mottle(p.x * 0.02 + 150.0, p.y * 0.6);
+            self.config.stage_albedo * (1.0 + c * (1.5 * streak + 0.5 * tex.mottle(p.x * 0.1, p.y * 0.1 + 60.0)))
         };
         albedo * self.irradiance(p, &Vector3::z(), None)
     }
@@ -527,17 +529,19 @@ impl<'a> View<'a> {
 }
 
 /// Albedo and shading normal (local) of a point on a cube.
-fn cube_surface(look: &CubeLook, s: &Solid, face: Face, local: &Vector3<f32>) -> (f32, Vector3<f32>) {
+fn cube_surface(tex: &Lattice, look: &CubeLook, s: &Solid, face: Face, local: &Vector3<f32>) -> (f32, Vector3<f32>) {
     let normal = s.local_normal(face);
     // Face coordinates: the two local axes across the face.
     let axis = usize::from(face / 2).min(2);
     let (u_axis, v_axis) = ((axis + 1) % 3, (axis + 2) % 3);
     let (u, v) = (local[u_axis], local[v_axis]);
-    let seed = look.seed.wrapping_add(u32::from(face));
-    let mut albedo = look.albedo * (1.0 + 0.12 * mottle(u * 1.5, v * 1.5, seed));
+    // Each cube and face has its own patch of the texture.
+    let seed = look.seed.wrapping_add(u32::from(face).wrapping_mul(0x9e37_79b1));
+    let (ou, ov) = ((seed & 0xff) as f32, ((seed >> 8) & 0xff) as f32);
+    let mut albedo = look.albedo * (1.0 + 0.12 * tex.mottle(u * 1.5 + ou, v * 1.5 + ov));
     if face == CHIP_FACE {
         // Broken material is rougher and lighter than the moulded skin.
-        return (albedo * (1.15 + 0.3 * (value_noise(u * 8.0, v * 8.0, seed) - 0.5)), normal);
+        return (albedo * (1.15 + 0.3 * (tex.noise(u * 8.0 + ov, v * 8.0 + ou) - 0.5)), normal);
     }
     // Edges are slightly rounded: they turn away from the light.
     let edge_dist = (s.half[u_axis] - u.abs()).min(s.half[v_axis] - v.abs());

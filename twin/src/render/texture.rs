@@ -1,5 +1,6 @@
-//! Procedural textures: hashed value noise, so that every pixel of every
-//! frame can be shaded independently and the same inputs give the same image.
+//! Procedural textures: value noise on a hashed lattice, so that every
+//! pixel of every frame can be shaded independently and the same inputs
+//! give the same image.
 
 /// A well-mixed 32-bit hash of three integers (a variant of the lowbias32
 /// integer hash).
@@ -17,21 +18,39 @@ pub fn unit(h: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
-/// Smooth value noise in [0, 1) with unit feature size.
-pub fn value_noise(x: f32, y: f32, seed: u32) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
-    let (ix, iy) = (fx as i32 as u32, fy as i32 as u32);
-    let (tx, ty) = (x - fx, y - fy);
-    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
-    let v = |dx: u32, dy: u32| unit(hash3(ix.wrapping_add(dx), iy.wrapping_add(dy), seed));
-    let top = v(0, 0) + (v(1, 0) - v(0, 0)) * sx;
-    let bottom = v(0, 1) + (v(1, 1) - v(0, 1)) * sx;
-    top + (bottom - top) * sy
+const SIDE: usize = 256;
+
+/// Random values on a 256 x 256 lattice that repeats: looking them up is
+/// several times faster than hashing every lattice point per pixel, and the
+/// repeat (256 features) is far larger than any texture's visible extent.
+pub struct Lattice {
+    values: Vec<f32>,
 }
 
-/// Two octaves of value noise, centred on 0, roughly in [-0.5, 0.5].
-pub fn mottle(x: f32, y: f32, seed: u32) -> f32 {
-    0.67 * value_noise(x, y, seed) + 0.33 * value_noise(2.03 * x, 2.03 * y, seed ^ 0x55) - 0.5
+impl Lattice {
+    pub fn new(seed: u32) -> Self {
+        let values = (0..SIDE * SIDE).map(|i| unit(hash3((i % SIDE) as u32, (i / SIDE) as u32, seed))).collect();
+        Lattice { values }
+    }
+
+    /// Smooth value noise in [0, 1) with unit feature size.
+    pub fn noise(&self, x: f32, y: f32) -> f32 {
+        // Truncation towards zero, corrected for negatives: floor without libm.
+        let (ix, iy) = (x as i32 - i32::from(x < 0.0), y as i32 - i32::from(y < 0.0));
+        let (tx, ty) = (x - ix as f32, y - iy as f32);
+        let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+        let (x0, y0) = (ix as usize & (SIDE - 1), iy as usize & (SIDE - 1));
+        let (x1, y1) = ((x0 + 1) & (SIDE - 1), (y0 + 1) & (SIDE - 1));
+        let v = |x: usize, y: usize| self.values[y * SIDE + x];
+        let top = v(x0, y0) + (v(x1, y0) - v(x0, y0)) * sx;
+        let bottom = v(x0, y1) + (v(x1, y1) - v(x0, y1)) * sx;
+        top + (bottom - top) * sy
+    }
+
+    /// Two octaves of value noise, centred on 0, roughly in [-0.5, 0.5].
+    pub fn mottle(&self, x: f32, y: f32) -> f32 {
+        0.67 * self.noise(x, y) + 0.33 * self.noise(2.03 * x + 71.3, 2.03 * y + 17.9) - 0.5
+    }
 }
 
 #[cfg(test)]
@@ -40,11 +59,12 @@ mod tests {
 
     #[test]
     fn noise_is_bounded_and_continuous() {
-        let mut prev = value_noise(0.0, 0.3, 1);
+        let lattice = Lattice::new(1);
+        let mut prev = lattice.noise(-5.0, 0.3);
         for i in 1..1000 {
-            let v = value_noise(i as f32 * 0.01, 0.3, 1);
+            let v = lattice.noise(-5.0 + i as f32 * 0.01, 0.3);
             assert!((0.0..1.0).contains(&v));
-            assert!((v - prev).abs() < 0.05);
+            assert!((v - prev).abs() < 0.05, "{v} after {prev}");
             prev = v;
         }
     }

@@ -1,0 +1,140 @@
+"""Compare pickcell's stereo matcher with OpenCV StereoSGBM on one pair.
+
+In one run, on the same rectified pair, region of interest and disparity
+band, this times OpenCV StereoSGBM (MODE_SGBM and MODE_SGBM_3WAY, one
+thread) and `pickcell bench stereo` (timed inside the binary, 1 and 2
+threads), then scores every disparity map against the ground truth:
+bad-pixel rates (> 1 px and > 2 px, a missing pixel counts as bad) over
+the valid ground truth inside the ROI, and density (valid share of the
+ROI). pickcell's PFM output is read back with numpy.
+
+The default pair is Middlebury Motorcycle as shipped in scikit-image
+(741 x 500, a quarter of the original size; ground truth in
+skimage/data/motorcycle_disp.npz).
+
+Usage:
+  cargo build --release
+  $PYTHON bench/compare_stereo.py [--pickcell target/release/pickcell] [--runs 10]
+Requirements: bench/requirements.txt.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import cv2
+import numpy as np
+
+
+def read_pfm(path):
+    """A one-channel PFM as a top-to-bottom float32 array."""
+    with open(path, "rb") as f:
+        if f.readline().strip() != b"Pf":
+            raise ValueError(f"{path}: not a one-channel PFM")
+        width, height = map(int, f.readline().split())
+        scale = float(f.readline())
+        data = np.fromfile(f, dtype="<f4" if scale < 0 else ">f4", count=width * height)
+    return np.flipud(data.reshape(height, width))
+
+
+def motorcycle():
+    from skimage import data
+
+    left, right, disp = data.stereo_motorcycle()
+    grey = lambda im: cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
+    return grey(left), grey(right), disp.astype(np.float32)
+
+
+def score(disp, gt, roi):
+    """bad>1, bad>2 over valid ground truth in the ROI; density over the ROI."""
+    x0, y0, x1, y1 = roi
+    d, g = disp[y0:y1, x0:x1], gt[y0:y1, x0:x1]
+    valid_gt = np.isfinite(g) & (g > 0)
+    have = np.isfinite(d)
+    err = np.where(have, np.abs(d - np.where(valid_gt, g, 0)), np.inf)[valid_gt]
+    return {
+        "bad1": float(np.mean(err > 1.0)),
+        "bad2": float(np.mean(err > 2.0)),
+        "density": float(np.mean(have)),
+    }
+
+
+def time_runs(fn, runs):
+    fn()
+    ms = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        out = fn()
+        ms.append((time.perf_counter() - t) * 1e3)
+    ms.sort()
+    return out, ms[0], ms[len(ms) // 2]
+
+
+def opencv(left, right, band, mode, runs):
+    dmin, dmax = band
+    block = 5
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=dmin, numDisparities=dmax - dmin, blockSize=block,
+        P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1,
+        preFilterCap=63, uniquenessRatio=10, speckleWindowSize=100,
+        speckleRange=2, mode=mode)
+    raw, best, median = time_runs(lambda: sgbm.compute(left, right), runs)
+    disp = raw.astype(np.float32) / 16.0
+    disp[raw < dmin * 16] = np.inf
+    return disp, best, median
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pickcell", default="target/release/pickcell")
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--dmin", type=int, default=4)
+    ap.add_argument("--dmax", type=int, default=68)
+    ap.add_argument("--json", help="also write the results here")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+
+    left, right, gt = motorcycle()
+    h, w = left.shape
+    band = (args.dmin, args.dmax)
+    # Both matchers only answer where the whole band fits the right image.
+    roi = (args.dmax - 1, 0, w, h)
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        lp, rp, out = (os.path.join(tmp, n) for n in ("left.png", "right.png", "ours.pfm"))
+        cv2.imwrite(lp, left)
+        cv2.imwrite(rp, right)
+        cmd = [args.pickcell, "bench", "stereo", "--left", lp, "--right", rp,
+               "--dmin", str(band[0]), "--dmax", str(band[1]),
+               "--roi", ",".join(map(str, roi)), "--thread-counts", "1,2",
+               "--runs", str(args.runs), "--out", out]
+        report = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        ours = read_pfm(out)
+    s = score(ours, gt, roi)
+    for t in report["timings"]:
+        results.append({"method": f"pickcell census+SGM 4 paths ({report['backend']})",
+                        "threads": t["threads"], "best_ms": t["best_ms"], "median_ms": t["median_ms"], **s})
+    for name, mode in (("OpenCV SGBM", cv2.STEREO_SGBM_MODE_SGBM), ("OpenCV SGBM_3WAY", cv2.STEREO_SGBM_MODE_SGBM_3WAY)):
+        disp, best, median = opencv(left, right, band, mode, args.runs)
+        results.append({"method": name, "threads": 1, "best_ms": best, "median_ms": median, **score(disp, gt, roi)})
+
+    print(f"Middlebury Motorcycle (scikit-image, {w}x{h}), band [{band[0]}, {band[1]}), "
+          f"ROI x {roi[0]}..{roi[2]}, y {roi[1]}..{roi[3]}, best/median of {args.runs} runs")
+    print("| method | threads | best ms | median ms | bad>1px | bad>2px | density |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        print(f"| {r['method']} | {r['threads']} | {r['best_ms']:.1f} | {r['median_ms']:.1f} | "
+              f"{100 * r['bad1']:.1f} % | {100 * r['bad2']:.1f} % | {100 * r['density']:.1f} % |")
+    three_way = next(r for r in results if r["method"] == "OpenCV SGBM_3WAY")
+    ours1 = next(r for r in results if r["method"].startswith("pickcell") and r["threads"] == 1)
+    print(f"speed-up over SGBM_3WAY, one thread each (median): {three_way['median_ms'] / ours1['median_ms']:.1f}x")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"pair": "motorcycle", "band": band, "roi": roi, "results": results}, f, indent=1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,363 @@
+//! `pickcell stereo`: match one stereo pair into a PFM disparity map, and
+//! `pickcell bench stereo`: time the matcher on a pair.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+
+use crate::vision::pfm::Pfm;
+use crate::vision::rectify::{Rectification, DEFAULT_ALPHA};
+use crate::vision::stereo::simd::Backend;
+use crate::vision::stereo::{Band, Paths, Roi, StereoMatcher, StereoParams, INVALID_DISPARITY};
+
+/// Match a stereo pair: census + semi-global matching in fixed point.
+///
+/// Writes the left disparity as PFM (Middlebury: rows bottom to top, +inf
+/// where unknown). Inputs are rectified grey or colour PNGs, or raw camera
+/// images together with --calib (then they are rectified first).
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Left image (PNG).
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Right image (PNG).
+    #[arg(long)]
+    pub right: PathBuf,
+    /// Calibration (TOML): the images are raw and get rectified first
+    /// (OpenCV stereoRectify conventions, alpha = -1).
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    #[command(flatten)]
+    pub matcher: MatcherArgs,
+    /// Output disparity (PFM, pixels).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Optional false-colour preview (PNG; black where unknown).
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
+}
+
+/// The matcher settings shared by `stereo` and `bench stereo`.
+#[derive(Debug, clap::Args)]
+pub struct MatcherArgs {
+    /// Smallest searched disparity, px (the band is [dmin, dmax)).
+    #[arg(long)]
+    pub dmin: u16,
+    /// One past the largest searched disparity, px.
+    #[arg(long)]
+    pub dmax: u16,
+    /// Region of interest "x0,y0,x1,y1" in the left rectified image
+    /// (default: whole image; always clipped to x >= dmax - 1).
+    #[arg(long, value_parser = parse_roi)]
+    pub roi: Option<Roi>,
+    /// Worker threads (row bands).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Aggregation paths.
+    #[arg(long, value_enum, default_value = "four")]
+    pub paths: Paths,
+    /// Small disparity step penalty (census bits).
+    #[arg(long, default_value_t = StereoParams::default().p1)]
+    pub p1: u16,
+    /// Large disparity step penalty (census bits, at most 512).
+    #[arg(long, default_value_t = StereoParams::default().p2)]
+    pub p2: u16,
+    /// Uniqueness margin, percent (0 disables).
+    #[arg(long, default_value_t = StereoParams::default().uniqueness_percent)]
+    pub uniqueness: u8,
+    /// Left-right check tolerance, px (negative disables).
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
+    pub lr_max_diff: i32,
+    /// Remove regions of similar disparity smaller than this (0 disables).
+    #[arg(long, default_value_t = StereoParams::default().speckle_size)]
+    pub speckle_size: usize,
+    /// Disparity tolerance inside one speckle region, px.
+    #[arg(long, default_value_t = 2.0)]
+    pub speckle_range: f32,
+}
+
+impl MatcherArgs {
+    fn params(&self, threads: usize) -> anyhow::Result<StereoParams> {
+        if !(0.0..4000.0).contains(&self.speckle_range) {
+            bail!(
+                "--speckle-range {} must be within 0..4000 px",
+                self.speckle_range
+            );
+        }
+        Ok(StereoParams {
+            p1: self.p1,
+            p2: self.p2,
+            paths: self.paths,
+            uniqueness_percent: self.uniqueness,
+            lr_max_diff: u16::try_from(self.lr_max_diff).ok(),
+            speckle_size: self.speckle_size,
+            speckle_range: (self.speckle_range * 16.0).round() as u16,
+            threads,
+            ..StereoParams::default()
+        })
+    }
+
+    fn matcher(
+        &self,
+        width: usize,
+        height: usize,
+        threads: usize,
+        backend: Backend,
+    ) -> anyhow::Result<StereoMatcher> {
+        let band = Band {
+            dmin: self.dmin,
+            dmax: self.dmax,
+        };
+        let roi = self.roi.unwrap_or(Roi::full(width, height));
+        StereoMatcher::with_backend(width, height, band, roi, self.params(threads)?, backend)
+            .context("setting up the stereo matcher")
+    }
+}
+
+fn parse_roi(text: &str) -> Result<Roi, String> {
+    let v: Vec<usize> = text
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("{p:?} is not a pixel coordinate"))
+        })
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x0, y0, x1, y1] if x0 < x1 && y0 < y1 => Ok(Roi { x0, y0, x1, y1 }),
+        [_, _, _, _] => Err(format!("{text:?}: need x0 < x1 and y0 < y1")),
+        _ => Err(format!("{text:?}: expected x0,y0,x1,y1")),
+    }
+}
+
+/// A grey image in memory.
+pub struct Grey {
+    pub width: usize,
+    pub height: usize,
+    pub pixels: Vec<u8>,
+}
+
+pub fn load_grey(path: &Path) -> anyhow::Result<Grey> {
+    let img = image::open(path)
+        .with_context(|| format!("reading image {}", path.display()))?
+        .to_luma8();
+    Ok(Grey {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        pixels: img.into_raw(),
+    })
+}
+
+fn load_pair(left: &Path, right: &Path) -> anyhow::Result<(Grey, Grey)> {
+    let (l, r) = (load_grey(left)?, load_grey(right)?);
+    if (l.width, l.height) != (r.width, r.height) {
+        bail!(
+            "{} is {}x{} but {} is {}x{}: a stereo pair needs one size",
+            left.display(),
+            l.width,
+            l.height,
+            right.display(),
+            r.width,
+            r.height
+        );
+    }
+    Ok((l, r))
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let (mut left, mut right) = load_pair(&args.left, &args.right)?;
+    if let Some(calib) = &args.calib {
+        let rig = calib::StereoRig::load(calib)?;
+        if (rig.left.width as usize, rig.left.height as usize) != (left.width, left.height) {
+            bail!(
+                "{} is for {}x{} images, {} is {}x{}",
+                calib.display(),
+                rig.left.width,
+                rig.left.height,
+                args.left.display(),
+                left.width,
+                left.height
+            );
+        }
+        let rect = Rectification::new(&rig, DEFAULT_ALPHA)
+            .with_context(|| format!("rectifying {}", calib.display()))?;
+        let (lmap, rmap) = rect.maps(&rig);
+        let mut out = vec![0; left.pixels.len()];
+        lmap.apply(&left.pixels, &mut out);
+        std::mem::swap(&mut left.pixels, &mut out);
+        rmap.apply(&right.pixels, &mut out);
+        std::mem::swap(&mut right.pixels, &mut out);
+    }
+    let mut matcher = args.matcher.matcher(
+        left.width,
+        left.height,
+        args.matcher.threads,
+        Backend::detect(),
+    )?;
+    let mut disp = vec![0; left.width * left.height];
+    let start = Instant::now();
+    matcher.compute(&left.pixels, &right.pixels, &mut disp)?;
+    let elapsed = start.elapsed();
+    Pfm::from_disparity16(left.width, left.height, &disp).save(&args.out)?;
+    if let Some(path) = &args.preview {
+        save_preview(path, left.width, left.height, &disp, matcher.band())?;
+    }
+    let valid = disp.iter().filter(|&&d| d != INVALID_DISPARITY).count();
+    let roi = matcher.roi();
+    println!(
+        "{}: {}x{}, band [{}, {}), roi {},{},{},{}, {:.1} ms, {:.1} % of the roi valid",
+        args.out.display(),
+        left.width,
+        left.height,
+        matcher.band().dmin,
+        matcher.band().dmax,
+        roi.x0,
+        roi.y0,
+        roi.x1,
+        roi.y1,
+        elapsed.as_secs_f64() * 1e3,
+        100.0 * valid as f64 / ((roi.x1 - roi.x0) * (roi.y1 - roi.y0)) as f64
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Near is bright: disparity mapped over the band to a blue-red ramp.
+fn save_preview(
+    path: &Path,
+    width: usize,
+    height: usize,
+    disp: &[u16],
+    band: Band,
+) -> anyhow::Result<()> {
+    let (lo, hi) = (f32::from(band.dmin) * 16.0, f32::from(band.dmax) * 16.0);
+    let mut img = image::RgbImage::new(width as u32, height as u32);
+    for (p, &d) in img.pixels_mut().zip(disp) {
+        if d != INVALID_DISPARITY {
+            let t = ((f32::from(d) - lo) / (hi - lo)).clamp(0.0, 1.0);
+            *p = image::Rgb([
+                (255.0 * t) as u8,
+                (255.0 * (1.0 - (2.0 * t - 1.0).abs())) as u8,
+                (255.0 * (1.0 - t)) as u8,
+            ]);
+        }
+    }
+    img.save(path)
+        .with_context(|| format!("writing preview {}", path.display()))
+}
+
+/// Time the stereo matcher on one rectified pair (best and median of N runs
+/// per thread count, printed as JSON).
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Left rectified image (PNG).
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Right rectified image (PNG).
+    #[arg(long)]
+    pub right: PathBuf,
+    #[command(flatten)]
+    pub matcher: MatcherArgs,
+    /// Thread counts to time, comma separated (overrides --threads).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub thread_counts: Vec<usize>,
+    /// Timed runs per setting (after one warm-up run).
+    #[arg(long, default_value_t = 10)]
+    pub runs: usize,
+    /// Instruction set: auto, scalar, avx2 or avx512.
+    #[arg(long, default_value = "auto")]
+    pub backend: String,
+    /// Also write the disparity of the first thread count (PFM).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct Timing {
+    threads: usize,
+    best_ms: f64,
+    median_ms: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    width: usize,
+    height: usize,
+    band: [u16; 2],
+    roi: [usize; 4],
+    backend: String,
+    paths: String,
+    runs: usize,
+    timings: Vec<Timing>,
+    valid_fraction_of_roi: f64,
+}
+
+fn backend(name: &str) -> anyhow::Result<Backend> {
+    Ok(match name {
+        "auto" => Backend::detect(),
+        "scalar" => Backend::Scalar,
+        #[cfg(target_arch = "x86_64")]
+        "avx2" => Backend::Avx2,
+        #[cfg(target_arch = "x86_64")]
+        "avx512" => Backend::Avx512,
+        other => bail!("--backend {other:?}: expected auto, scalar, avx2 or avx512"),
+    })
+}
+
+pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    let (left, right) = load_pair(&args.left, &args.right)?;
+    if args.runs == 0 || args.thread_counts.is_empty() {
+        bail!("need at least one run and one thread count");
+    }
+    let backend = backend(&args.backend)?;
+    let mut disp = vec![0; left.width * left.height];
+    let mut timings = Vec::new();
+    let mut first = None;
+    for &threads in &args.thread_counts {
+        let mut matcher = args
+            .matcher
+            .matcher(left.width, left.height, threads, backend)?;
+        matcher.compute(&left.pixels, &right.pixels, &mut disp)?;
+        let mut ms: Vec<f64> = (0..args.runs)
+            .map(|_| {
+                let start = Instant::now();
+                matcher
+                    .compute(&left.pixels, &right.pixels, &mut disp)
+                    .map(|()| start.elapsed().as_secs_f64() * 1e3)
+            })
+            .collect::<Result<_, _>>()?;
+        ms.sort_by(f64::total_cmp);
+        timings.push(Timing {
+            threads,
+            best_ms: ms[0],
+            median_ms: ms[ms.len() / 2],
+        });
+        if first.is_none() {
+            let roi = matcher.roi();
+            let valid = disp.iter().filter(|&&d| d != INVALID_DISPARITY).count();
+            first = Some((
+                roi,
+                valid as f64 / ((roi.x1 - roi.x0) * (roi.y1 - roi.y0)) as f64,
+            ));
+            if let Some(out) = &args.out {
+                Pfm::from_disparity16(left.width, left.height, &disp).save(out)?;
+            }
+        }
+    }
+    let (roi, valid_fraction_of_roi) = first.expect("at least one thread count ran");
+    let report = Report {
+        width: left.width,
+        height: left.height,
+        band: [args.matcher.dmin, args.matcher.dmax],
+        roi: [roi.x0, roi.y0, roi.x1, roi.y1],
+        backend: format!("{backend:?}"),
+        paths: format!("{:?}", args.matcher.paths),
+        runs: args.runs,
+        timings,
+        valid_fraction_of_roi,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(ExitCode::SUCCESS)
+}
