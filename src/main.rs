@@ -11,6 +11,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Start the twin and the controller together and empty a bin.
+    Demo(cli::demo::Args),
+    /// Run the cell controller: pick until the bin is empty.
+    Run(cli::run::Args),
     /// The camera service: capture both cameras and publish stereo pairs.
     Camera(cli::camera::Args),
     /// Check a cell configuration file and print the effective configuration.
@@ -29,14 +33,32 @@ enum Command {
     Stereo(cli::stereo::Args),
     /// Measure a pipeline stage's speed and quality.
     Bench(cli::bench::Args),
-    /// The digital twin of the cell: render scenes, make training data.
+    /// The digital twin of the cell: serve the simulated arm on a pty, render
+    /// scenes, make training data.
     Twin(cli::twin::Args),
+}
+
+/// Logs go to stderr: readable text on a terminal; under systemd
+/// (JOURNAL_STREAM set) plain lines without colour or time, which journald
+/// stamps itself. RUST_LOG overrides the level (default info).
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    if std::env::var_os("JOURNAL_STREAM").is_some() {
+        builder.with_ansi(false).without_time().init();
+    } else {
+        builder.init();
+    }
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    init_logging();
     let result = match cli.command {
         Command::Camera(args) => cli::camera::run(args),
+        Command::Demo(args) => cli::demo::run(args),
+        Command::Run(args) => cli::run::run(args),
         Command::Config(args) => cli::config::run(args),
         Command::Console(args) => cli::console::run(args),
         Command::Dobot(args) => cli::dobot::run(args),

@@ -32,14 +32,21 @@ fn truth() -> Vec<TruthCube> {
         .collect()
 }
 
-fn iou(a: &[u16], a_id: u16, b: &[u16], b_id: u16) -> f64 {
-    let (mut inter, mut union) = (0u32, 0u32);
-    for (&x, &y) in a.iter().zip(b) {
-        let (ia, ib) = (x == a_id, y == b_id);
-        inter += u32::from(ia && ib);
-        union += u32::from(ia || ib);
+/// Pixels of instance `id` in `labels`, and how many of them lie on cube
+/// `cube` in `masks`.
+fn overlap(masks: &[u16], cube: u16, labels: &[u16], id: u16) -> (u32, u32) {
+    let (mut inside, mut total) = (0, 0);
+    for (&m, &l) in masks.iter().zip(labels) {
+        if l == id {
+            total += 1;
+            inside += u32::from(m == cube);
+        }
     }
-    f64::from(inter) / f64::from(union.max(1))
+    (inside, total)
+}
+
+fn cube_pixels(masks: &[u16], cube: u16) -> u32 {
+    masks.iter().filter(|&&m| m == cube).count() as u32
 }
 
 #[test]
@@ -56,32 +63,38 @@ fn committed_model_finds_the_reference_5mm_cubes() {
     let seg = segmenter.segment(left.as_raw()).unwrap();
     let truth = truth();
 
+    // masks.png holds whole visible cubes (top face and sides), the model
+    // finds top faces: a cube is found by an instance lying (almost) wholly
+    // on it and covering a good part of it.
+    let finds = |cube: u16, id: u16| {
+        let (inside, total) = overlap(masks.as_raw(), cube, seg.labels, id);
+        f64::from(inside) >= 0.9 * f64::from(total)
+            && f64::from(inside) >= 0.4 * f64::from(cube_pixels(masks.as_raw(), cube))
+    };
     // Every cube that is at least half in view is found, as a 5 mm cube.
     for cube in truth.iter().filter(|c| c.visible_fraction >= 0.5) {
-        let best = seg
+        let inst = seg
             .instances
             .iter()
-            .map(|i| (i, iou(masks.as_raw(), cube.id, seg.labels, i.id as u16)))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-            .unwrap_or_else(|| panic!("no instances at all, cube {} missed", cube.id));
-        assert!(best.1 >= 0.5, "cube {} best IoU {:.2}", cube.id, best.1);
-        assert_eq!(cube.edge_mm < 7.5, best.0.class == CubeClass::Edge5);
+            .find(|i| finds(cube.id, i.id as u16))
+            .unwrap_or_else(|| panic!("cube {} is not found", cube.id));
+        assert_eq!(cube.edge_mm < 7.5, inst.class == CubeClass::Edge5);
     }
-    // Nothing is found that is not a cube.
+    // Nothing is found that is not a cube, and no cube is split in two.
+    let mut cubes_hit = Vec::new();
     for inst in seg.instances {
-        let best = truth
+        let cube = truth
             .iter()
-            .map(|c| iou(masks.as_raw(), c.id, seg.labels, inst.id as u16))
-            .fold(0.0, f64::max);
-        assert!(
-            best >= 0.5,
-            "instance {} matches no cube (IoU {best:.2})",
-            inst.id
-        );
-        assert_eq!(
-            inst.mask.area(),
-            seg.labels.iter().filter(|&&l| l == inst.id as u16).count()
-        );
+            .map(|c| c.id)
+            .find(|&c| {
+                let (inside, total) = overlap(masks.as_raw(), c, seg.labels, inst.id as u16);
+                f64::from(inside) >= 0.9 * f64::from(total)
+            })
+            .unwrap_or_else(|| panic!("instance {} lies on no cube", inst.id));
+        assert!(!cubes_hit.contains(&cube), "cube {cube} is found twice");
+        cubes_hit.push(cube);
+        let pixels = seg.labels.iter().filter(|&&l| l == inst.id as u16).count();
+        assert_eq!(inst.mask.area(), pixels);
     }
 }
 

@@ -20,7 +20,8 @@ const PUBLISHER_ENV: &str = "PICKCELL_TEST_FRAME_PUBLISHER";
 const TEST_NAME: &str = "a_stereo_pair_round_trips_to_another_process";
 
 fn world() -> World {
-    twin::scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenes/ref-10mm.toml")).unwrap()
+    twin::scene::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenes/ref-10mm.toml"))
+        .unwrap()
 }
 
 fn rig(world: &World) -> StereoRig {
@@ -34,7 +35,10 @@ fn serve(service: &str) {
     let mut publisher = TwinPublisher::new(service, rig(&world)).unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
     while Instant::now() < deadline {
-        if publisher.wait_for_request(Duration::from_millis(100)).unwrap() {
+        if publisher
+            .wait_for_request(Duration::from_millis(100))
+            .unwrap()
+        {
             publisher.publish(&world, None).unwrap();
         }
     }
@@ -62,7 +66,10 @@ fn a_stereo_pair_round_trips_to_another_process() {
         if let Some(status) = child.try_wait().unwrap() {
             panic!("the publisher process ended first: {status}");
         }
-        assert!(Instant::now() < deadline, "no stereo pair within two minutes");
+        assert!(
+            Instant::now() < deadline,
+            "no stereo pair within two minutes"
+        );
     };
     child.kill().unwrap();
     child.wait().unwrap();
@@ -71,14 +78,20 @@ fn a_stereo_pair_round_trips_to_another_process() {
     let h = frame.header;
     assert!(h.sequence >= 1);
     assert_eq!((h.width, h.height), (1280, 1024));
-    assert_eq!(PixelFormat::from_u32(h.pixel_format), Some(PixelFormat::Mono8));
+    assert_eq!(
+        PixelFormat::from_u32(h.pixel_format),
+        Some(PixelFormat::Mono8)
+    );
     assert!(h.left_timestamp_ns > 0 && h.right_timestamp_ns >= h.left_timestamp_ns);
 
     // The pixels are exactly what the twin renders for that sequence number.
     let world = world();
     let renderer = Renderer::new(rig(&world), RenderConfig::default());
     let mut expected = vec![0u8; 1280 * 1024];
-    for (eye, got) in [(Eye::Left, frame.left_image()), (Eye::Right, frame.right_image())] {
+    for (eye, got) in [
+        (Eye::Left, frame.left_image()),
+        (Eye::Right, frame.right_image()),
+    ] {
         renderer.render(eye, &world, None, h.sequence, &mut expected, None);
         let differing = expected.iter().zip(got).filter(|(a, b)| a != b).count();
         assert_eq!(differing, 0, "{eye:?} image differs in {differing} pixels");

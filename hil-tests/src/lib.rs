@@ -20,7 +20,10 @@ pub fn pickcell_bin() -> PathBuf {
         return PathBuf::from(path);
     }
     let exe = std::env::current_exe().expect("test executable path");
-    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps");
     let bin = dir.join("pickcell");
     assert!(
         bin.exists(),
@@ -38,7 +41,8 @@ impl Scratch {
     pub fn new(name: &str) -> Scratch {
         static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("pickcell-hil-{name}-{}-{n}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("pickcell-hil-{name}-{}-{n}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("scratch dir");
         Scratch(dir)
@@ -76,17 +80,38 @@ impl Twin {
         let link = scratch.path().join("dobot");
         let events = scratch.path().join("events.jsonl");
         let mut command = Command::new(pickcell_bin());
-        command.arg("twin").arg("--serial-link").arg(&link).arg("--events").arg(&events).args(args);
+        command
+            .arg("twin")
+            .arg("--serial-link")
+            .arg(&link)
+            .arg("--events")
+            .arg(&events)
+            .args(args);
         if let Some(text) = scene {
             let path = scratch.path().join("scene.toml");
             std::fs::write(&path, text).expect("write scene");
             command.arg("--scene").arg(path);
         }
-        let mut child = command.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("spawn pickcell twin");
+        let mut child = command
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn pickcell twin");
         let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("read twin stdout");
-        assert_eq!(line.trim(), link.display().to_string(), "the twin prints its link path");
-        Twin { child, link, events, scratch }
+        BufReader::new(child.stdout.take().expect("stdout"))
+            .read_line(&mut line)
+            .expect("read twin stdout");
+        assert_eq!(
+            line.trim(),
+            link.display().to_string(),
+            "the twin prints its link path"
+        );
+        Twin {
+            child,
+            link,
+            events,
+            scratch,
+        }
     }
 
     pub fn open(&self) -> Port {
@@ -135,7 +160,9 @@ impl Drop for Twin {
 
 pub fn read_events(path: &Path) -> Vec<Value> {
     let text = std::fs::read_to_string(path).unwrap_or_default();
-    text.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad event line {l:?}: {e}"))).collect()
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad event line {l:?}: {e}")))
+        .collect()
 }
 
 /// Events named `name`.
@@ -160,8 +187,16 @@ impl Port {
             .unwrap_or_else(|e| panic!("open {}: {e}", path.display()));
         let mut termios = rustix::termios::tcgetattr(file.as_fd()).expect("tcgetattr");
         termios.make_raw();
-        rustix::termios::tcsetattr(file.as_fd(), rustix::termios::OptionalActions::Now, &termios).expect("tcsetattr");
-        Port { file, decoder: Decoder::new() }
+        rustix::termios::tcsetattr(
+            file.as_fd(),
+            rustix::termios::OptionalActions::Now,
+            &termios,
+        )
+        .expect("tcsetattr");
+        Port {
+            file,
+            decoder: Decoder::new(),
+        }
     }
 
     pub fn write(&mut self, bytes: &[u8]) {
@@ -188,7 +223,10 @@ impl Port {
     fn wait_readable(&self, timeout: Duration) -> bool {
         use rustix::event::{PollFd, PollFlags, Timespec};
         let mut fds = [PollFd::new(&self.file, PollFlags::IN)];
-        let ts = Timespec { tv_sec: timeout.as_secs() as _, tv_nsec: timeout.subsec_nanos() as _ };
+        let ts = Timespec {
+            tv_sec: timeout.as_secs() as _,
+            tv_nsec: timeout.subsec_nanos() as _,
+        };
         matches!(rustix::event::poll(&mut fds, Some(&ts)), Ok(n) if n > 0)
     }
 
@@ -222,7 +260,10 @@ impl Port {
         self.write(&request.encode().expect("encode"));
         let frame = self.read_frame(timeout)?;
         let reply = Reply::parse(&frame).unwrap_or_else(|e| panic!("bad reply to {request}: {e}"));
-        assert!(reply.answers(request), "{reply:?} does not answer {request}");
+        assert!(
+            reply.answers(request),
+            "{reply:?} does not answer {request}"
+        );
         Some(reply)
     }
 
@@ -259,9 +300,9 @@ impl Port {
     }
 }
 
-
-
 /// Parses `AA AA 02 0A 00 F6` into bytes.
 pub fn unhex(text: &str) -> Vec<u8> {
-    text.split_whitespace().map(|b| u8::from_str_radix(b, 16).expect("hex byte")).collect()
+    text.split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).expect("hex byte"))
+        .collect()
 }

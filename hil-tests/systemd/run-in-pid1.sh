@@ -9,8 +9,8 @@
 # BINARY is installed as /usr/local/bin/pickcell; the shipped unit runs with
 # only its command line replaced by a drop-in (PICKCELL_ARGS, default
 # `service selftest`, the shipped diagnostic that notifies like `pickcell
-# run`). The camera unit runs the same way, to check that the two units share
-# iceoryx2's /tmp and /dev/shm. Checks, in order:
+# run`). The camera unit runs /bin/sleep (as Type=exec), to check that the two
+# units share iceoryx2's /tmp and /dev/shm. Checks, in order:
 #   1. the unit becomes active only through READY=1, with its status text;
 #   2. both units share /tmp (JoinsNamespaceOf=) and /dev/shm;
 #   3. kill -9 of the main process: the unit is restarted (NRestarts + 1);
@@ -54,8 +54,9 @@ inside() {
     done
     write_dropin pickcell "$PICKCELL_ARGS"
     # The camera unit only has to run for the sharing check; its real
-    # command needs cameras.
+    # command needs cameras, so it runs sleep, which never notifies.
     write_dropin pickcell-camera "" /bin/sleep infinity
+    echo Type=exec >> $work/units/pickcell-camera.service.d/hil.conf
     export SYSTEMD_UNIT_PATH=$work/units
     # Without a terminal systemd's own log goes nowhere; the checks read the
     # units' properties and the service's output file instead.
@@ -99,11 +100,19 @@ cgroup=$cgroot/pickcell-hil-$$
 mkdir "$cgroup"
 unshare_pid= ns_pid=
 cleanup() {
+    local status=$?
+    set +e
     [[ -n $ns_pid ]] && kill -9 "$ns_pid" 2>/dev/null
     [[ -n $unshare_pid ]] && wait "$unshare_pid" 2>/dev/null
     echo $$ > "$cgroot/cgroup.procs"
-    # Remove the namespace's cgroup tree, deepest first.
-    find "$cgroup" -depth -type d -exec rmdir {} + 2>/dev/null || true
+    # Remove the namespace's cgroup tree, deepest first, once the kernel
+    # has finished killing its processes.
+    for _ in $(seq 50); do
+        find "$cgroup" -depth -type d -exec rmdir {} + 2>/dev/null
+        [[ -d $cgroup ]] || break
+        sleep 0.1
+    done
+    exit "$status"
 }
 trap cleanup EXIT
 echo $$ > "$cgroup/cgroup.procs"

@@ -10,7 +10,13 @@ use hil_tests::{named, Port, Twin};
 const WAIT: Duration = Duration::from_secs(10);
 
 fn ptp(mode: PtpMode, x: f32, y: f32, z: f32) -> Command {
-    Command::Ptp(PtpCmd { mode, x, y, z, r: 0.0 })
+    Command::Ptp(PtpCmd {
+        mode,
+        x,
+        y,
+        z,
+        r: 0.0,
+    })
 }
 
 fn left_space(port: &mut Port) -> u64 {
@@ -111,9 +117,15 @@ fn suction_pick_at(dx: f32) -> Vec<serde_json::Value> {
     let mut port = twin.open();
     port.get(Command::QueueStart);
     port.queue(ptp(PtpMode::JumpXyz, 200.0 + dx, 0.0, -50.0));
-    port.queue(Command::SetSuctionCup(EndEffectorState { enable_ctrl: true, on: true }));
+    port.queue(Command::SetSuctionCup(EndEffectorState {
+        enable_ctrl: true,
+        on: true,
+    }));
     let tray = port.queue(ptp(PtpMode::JumpXyz, 200.0, -120.0, -30.0));
-    let release = port.queue(Command::SetSuctionCup(EndEffectorState { enable_ctrl: true, on: false }));
+    let release = port.queue(Command::SetSuctionCup(EndEffectorState {
+        enable_ctrl: true,
+        on: false,
+    }));
     assert!(port.wait_for(tray.max(release), WAIT));
     twin.stop()
 }
@@ -133,12 +145,16 @@ fn suction_grasp_inside_and_outside_its_tolerance() {
 #[test]
 fn gripper_grasp_aligned_and_misaligned() {
     let grip = |yaw: f32| {
-        let scene = format!("[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\nyaw_deg = {yaw}\n");
+        let scene =
+            format!("[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\nyaw_deg = {yaw}\n");
         let twin = Twin::start_with_scene(Some(&scene), &["--speed", "10"]);
         let mut port = twin.open();
         port.get(Command::QueueStart);
         port.queue(ptp(PtpMode::JumpXyz, 200.0, 0.0, -57.0));
-        let close = port.queue(Command::SetGripper(EndEffectorState { enable_ctrl: true, on: true }));
+        let close = port.queue(Command::SetGripper(EndEffectorState {
+            enable_ctrl: true,
+            on: true,
+        }));
         let up = port.queue(ptp(PtpMode::MovlXyz, 200.0, 0.0, -20.0));
         assert!(port.wait_for(close.max(up), WAIT));
         twin.stop()
@@ -164,6 +180,8 @@ fn jaws_coming_down_on_a_neighbour_collide() {
     assert_eq!(collisions.len(), 1, "{events:?}");
     assert_eq!(collisions[0]["ids"], serde_json::json!([2]));
     assert_eq!(collisions[0]["pushed"], serde_json::json!([2]));
-    let x = named(&events, "world")[0]["cubes"][1]["x"].as_f64().unwrap();
+    let x = named(&events, "world")[0]["cubes"][1]["x"]
+        .as_f64()
+        .unwrap();
     assert!(x > 210.5, "pushed aside to x = {x}");
 }

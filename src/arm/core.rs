@@ -437,8 +437,8 @@ impl Core {
                     attempt,
                 });
             }
-            // Every command built by this crate fits a frame; one that does
-            // not is the caller's error (an over-long device name).
+            // Cannot happen: every Command fits a frame (strings are capped
+            // at MAX_STRING_LEN). Refuse rather than panic.
             Err(_) => {
                 if let Purpose::User { op, .. } = job.purpose {
                     self.event(ArmEvent::Rejected {
@@ -567,16 +567,15 @@ impl Core {
                 }
             }
             (Purpose::ReconcilePose, Reply::Pose(pose)) => self.finish_reconcile(now, pose),
-            (Purpose::SafeStop, _) => {
-                if job.request.command == Command::QueueClear {
-                    // The queue is empty now; some firmware restarts its
-                    // numbering after a clear, so forget the indices.
-                    self.last_index = None;
-                    self.queue_deadline = None;
-                    self.event(ArmEvent::SafeStopped);
-                }
+            (Purpose::SafeStop, _) if job.request.command == Command::QueueClear => {
+                // The queue is empty now; some firmware restarts its
+                // numbering after a clear, so forget the indices.
+                self.last_index = None;
+                self.queue_deadline = None;
+                self.event(ArmEvent::SafeStopped);
             }
-            // answers() matched ID and ctrl, so the variant follows.
+            // The force-stop ack; and answers() matched ID and ctrl, so no
+            // other combination arrives.
             _ => {}
         }
     }
@@ -672,7 +671,7 @@ impl Core {
     /// Enters Fault (once) and performs the safe stop: force-stop the
     /// arm's queue, clear it, and drop everything not yet done. The suction
     /// cup and gripper are left alone, so a held workpiece stays held.
-    fn fault(&mut self, _now: Instant, fault: Fault) {
+    fn fault(&mut self, now: Instant, fault: Fault) {
         self.event(ArmEvent::Fault(fault));
         if self.state == State::Faulted {
             return;
@@ -712,6 +711,7 @@ impl Core {
         self.next_alarm_poll = None;
         self.push_internal(poll(Command::QueueForceStop, Purpose::SafeStop));
         self.push_internal(poll(Command::QueueClear, Purpose::SafeStop));
+        self.pump(now);
     }
 }
 

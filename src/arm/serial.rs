@@ -37,7 +37,8 @@ pub enum ArmError {
 }
 
 enum Msg {
-    Submit(OpId, Op),
+    // Boxed: an Op (a device name) is large next to the other messages.
+    Submit(OpId, Box<Op>),
     SafeStop,
     Acknowledge,
 }
@@ -92,7 +93,7 @@ impl Arm {
     pub fn submit(&mut self, op: Op) -> Result<OpId, ArmError> {
         let id = self.next_op;
         self.next_op += 1;
-        self.send(Msg::Submit(id, op))?;
+        self.send(Msg::Submit(id, Box::new(op)))?;
         Ok(id)
     }
 
@@ -212,7 +213,7 @@ impl Io {
             let now = Instant::now();
             loop {
                 match self.rx.try_recv() {
-                    Ok(Msg::Submit(id, op)) => self.core.submit(now, id, op),
+                    Ok(Msg::Submit(id, op)) => self.core.submit(now, id, *op),
                     Ok(Msg::SafeStop) => self.core.safe_stop(now),
                     Ok(Msg::Acknowledge) => self.core.acknowledge(now),
                     Err(TryRecvError::Empty) => break,

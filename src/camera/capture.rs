@@ -149,7 +149,7 @@ pub struct CameraService<'c> {
     right: (Device, Format),
     // The port before the node that owns it, so it is dropped first.
     publisher: super::FramePublisher,
-    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc_threadsafe::Service>,
 }
 
 impl<'c> CameraService<'c> {

@@ -80,7 +80,9 @@ impl StereoFrame {
 // The pixels are no use in a debug print.
 impl std::fmt::Debug for StereoFrame {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StereoFrame").field("header", &self.header).finish_non_exhaustive()
+        f.debug_struct("StereoFrame")
+            .field("header", &self.header)
+            .finish_non_exhaustive()
     }
 }
 

@@ -5,6 +5,9 @@
 //! - `<name>`: publish-subscribe of [`frame::StereoFrame`], one per pair;
 //! - `<name>/request`: an event; a notification asks the source for a
 //!   fresh pair (the twin renders one; a free-running camera may ignore it).
+//!
+//! Ports use iceoryx2's thread-safe IPC service, so that a subscriber can be
+//! moved into the thread that does the perception.
 
 pub mod capture;
 pub mod convert;
@@ -30,7 +33,11 @@ pub struct CameraError {
 }
 
 pub(crate) fn ipc_err(service: &str, what: &'static str, e: impl std::fmt::Debug) -> CameraError {
-    CameraError { service: service.to_string(), what, message: format!("{e:?}") }
+    CameraError {
+        service: service.to_string(),
+        what,
+        message: format!("{e:?}"),
+    }
 }
 
 /// The name of the request event of a frame service.
@@ -42,10 +49,12 @@ pub fn request_service_name(service: &str) -> String {
 /// are 2.6 MB, so only the newest pair is kept per subscriber, and a slow
 /// subscriber loses old pairs rather than holding up the camera.
 pub(crate) fn open_frames(
-    node: &Node<ipc::Service>,
+    node: &Node<ipc_threadsafe::Service>,
     service: &str,
-) -> Result<PubSubFactory<ipc::Service, StereoFrame, ()>, CameraError> {
-        let name: ServiceName = service.try_into().map_err(|e| ipc_err(service, "opening the frame service", e))?;
+) -> Result<PubSubFactory<ipc_threadsafe::Service, StereoFrame, ()>, CameraError> {
+    let name: ServiceName = service
+        .try_into()
+        .map_err(|e| ipc_err(service, "opening the frame service", e))?;
     node.service_builder(&name)
         .publish_subscribe::<StereoFrame>()
         .max_publishers(2)
@@ -59,19 +68,27 @@ pub(crate) fn open_frames(
 }
 
 pub(crate) fn open_requests(
-    node: &Node<ipc::Service>,
+    node: &Node<ipc_threadsafe::Service>,
     service: &str,
-) -> Result<EventFactory<ipc::Service>, CameraError> {
+) -> Result<EventFactory<ipc_threadsafe::Service>, CameraError> {
     let request = request_service_name(service);
-        let name: ServiceName = request.as_str().try_into().map_err(|e| ipc_err(service, "opening the request event", e))?;
-    node.service_builder(&name).event().open_or_create().map_err(|e| ipc_err(service, "opening the request event", e))
+    let name: ServiceName = request
+        .as_str()
+        .try_into()
+        .map_err(|e| ipc_err(service, "opening the request event", e))?;
+    node.service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(|e| ipc_err(service, "opening the request event", e))
 }
 
-pub(crate) fn create_node(service: &str) -> Result<Node<ipc::Service>, CameraError> {
-    NodeBuilder::new().create::<ipc::Service>().map_err(|e| ipc_err(service, "creating the node", e))
+pub(crate) fn create_node(service: &str) -> Result<Node<ipc_threadsafe::Service>, CameraError> {
+    NodeBuilder::new()
+        .create::<ipc_threadsafe::Service>()
+        .map_err(|e| ipc_err(service, "creating the node", e))
 }
 
-pub(crate) type FramePublisher = Publisher<ipc::Service, StereoFrame, ()>;
+pub(crate) type FramePublisher = Publisher<ipc_threadsafe::Service, StereoFrame, ()>;
 
 /// Capture time: ns since the UNIX epoch.
 pub(crate) fn now_ns() -> u64 {

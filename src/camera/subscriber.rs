@@ -11,13 +11,13 @@ use super::frame::StereoFrame;
 use super::{create_node, ipc_err, open_frames, open_requests, CameraError};
 
 /// A received pair, borrowed from shared memory until dropped.
-pub type FrameSample = Sample<ipc::Service, StereoFrame, ()>;
+pub type FrameSample = Sample<ipc_threadsafe::Service, StereoFrame, ()>;
 
 pub struct StereoSubscriber {
     service: String,
-    subscriber: Subscriber<ipc::Service, StereoFrame, ()>,
-    notifier: Notifier<ipc::Service>,
-    _node: Node<ipc::Service>,
+    subscriber: Subscriber<ipc_threadsafe::Service, StereoFrame, ()>,
+    notifier: Notifier<ipc_threadsafe::Service>,
+    _node: Node<ipc_threadsafe::Service>,
 }
 
 impl StereoSubscriber {
@@ -31,19 +31,29 @@ impl StereoSubscriber {
             .notifier_builder()
             .create()
             .map_err(|e| ipc_err(service_name, "creating the request notifier", e))?;
-        Ok(StereoSubscriber { service: service_name.to_string(), subscriber, notifier, _node: node })
+        Ok(StereoSubscriber {
+            service: service_name.to_string(),
+            subscriber,
+            notifier,
+            _node: node,
+        })
     }
 
     /// Ask the source for a fresh pair.
     pub fn request(&self) -> Result<(), CameraError> {
-        self.notifier.notify().map(|_| ()).map_err(|e| ipc_err(&self.service, "requesting a pair", e))
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| ipc_err(&self.service, "requesting a pair", e))
     }
 
     /// The newest pair received, if any.
     pub fn receive(&self) -> Result<Option<FrameSample>, CameraError> {
         let mut newest = None;
-        while let Some(sample) =
-            self.subscriber.receive().map_err(|e| ipc_err(&self.service, "receiving", e))?
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| ipc_err(&self.service, "receiving", e))?
         {
             newest = Some(sample);
         }

@@ -9,7 +9,9 @@ use twin::render::{ArmOccluder, Eye, RenderConfig, Renderer};
 use twin::world::World;
 
 use super::frame::{FrameHeader, PixelFormat, StereoFrame, MAX_HEIGHT, MAX_WIDTH};
-use super::{create_node, ipc_err, now_ns, open_frames, open_requests, CameraError, FramePublisher};
+use super::{
+    create_node, ipc_err, now_ns, open_frames, open_requests, CameraError, FramePublisher,
+};
 
 /// The exposure the twin reports: its renderer's exposure 1.0 stands for the
 /// reference cameras' usual 8 ms.
@@ -19,8 +21,8 @@ pub struct TwinPublisher {
     service: String,
     // Ports first: they must be dropped before the node that owns them.
     publisher: FramePublisher,
-    requests: Listener<ipc::Service>,
-    _node: Node<ipc::Service>,
+    requests: Listener<ipc_threadsafe::Service>,
+    _node: Node<ipc_threadsafe::Service>,
     renderer: Renderer,
     sequence: u64,
 }
@@ -31,7 +33,11 @@ impl TwinPublisher {
         Self::with_config(service_name, rig, RenderConfig::default())
     }
 
-    pub fn with_config(service_name: &str, rig: StereoRig, config: RenderConfig) -> Result<Self, CameraError> {
+    pub fn with_config(
+        service_name: &str,
+        rig: StereoRig,
+        config: RenderConfig,
+    ) -> Result<Self, CameraError> {
         let too_big = rig.left.width as usize > MAX_WIDTH
             || rig.left.height as usize > MAX_HEIGHT
             || (rig.left.width, rig.left.height) != (rig.right.width, rig.right.height);
@@ -72,8 +78,15 @@ impl TwinPublisher {
     /// Render the world as it is now (the arm in view where given) into a
     /// loaned sample and publish it; returns the pair's sequence number,
     /// which also seeds its sensor noise.
-    pub fn publish(&mut self, world: &World, arm: Option<&ArmOccluder>) -> Result<u64, CameraError> {
-                let mut sample = self.publisher.loan_uninit().map_err(|e| ipc_err(&self.service, "loaning a sample", e))?;
+    pub fn publish(
+        &mut self,
+        world: &World,
+        arm: Option<&ArmOccluder>,
+    ) -> Result<u64, CameraError> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| ipc_err(&self.service, "loaning a sample", e))?;
         // All zero bytes are a valid StereoFrame (integers only), so zeroing
         // makes the whole sample initialised before it is written.
         let sample = unsafe {
@@ -93,18 +106,25 @@ impl TwinPublisher {
             ..FrameHeader::default()
         };
         let (left, right) = frame.images_mut();
-        self.renderer.render(Eye::Left, world, arm, self.sequence, left, None);
+        self.renderer
+            .render(Eye::Left, world, arm, self.sequence, left, None);
         let left_done = now_ns();
-        self.renderer.render(Eye::Right, world, arm, self.sequence, right, None);
+        self.renderer
+            .render(Eye::Right, world, arm, self.sequence, right, None);
         frame.header.left_timestamp_ns = left_done;
         frame.header.right_timestamp_ns = now_ns();
-        sample.send().map_err(|e| ipc_err(&self.service, "sending", e))?;
+        sample
+            .send()
+            .map_err(|e| ipc_err(&self.service, "sending", e))?;
         Ok(self.sequence)
     }
 
     /// Whether a subscriber asked for a fresh pair since the last call.
     pub fn take_request(&self) -> Result<bool, CameraError> {
-        let n = self.requests.try_wait(|_| ()).map_err(|e| ipc_err(&self.service, "reading requests", e))?;
+        let n = self
+            .requests
+            .try_wait(|_| ())
+            .map_err(|e| ipc_err(&self.service, "reading requests", e))?;
         Ok(n > 0)
     }
 

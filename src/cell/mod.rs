@@ -387,10 +387,9 @@ impl Cell {
                     self.switch_tool(now, State::Grasp, tool, true);
                 }
             }
-            State::Grasp | State::Release => {
-                if self.state == State::Release {
-                    self.held = None;
-                }
+            State::Grasp => self.settle = Some(now.after(self.config.tool_settle_ms)),
+            State::Release => {
+                self.held = None;
                 self.settle = Some(now.after(self.config.tool_settle_ms));
             }
             State::Lift => self.move_to(now, State::Place, self.config.tray, MotionMode::Jump),

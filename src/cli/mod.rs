@@ -4,8 +4,10 @@
 pub mod camera;
 pub mod config;
 pub mod console;
+pub mod demo;
 pub mod dobot;
 pub mod replay;
+pub mod run;
 pub mod segment;
 pub mod service;
 pub mod stereo;

@@ -253,6 +253,12 @@ pub struct BenchArgs {
     /// Timed runs on --image after three warm-up runs.
     #[arg(long, default_value_t = 50)]
     pub runs: usize,
+    /// The dataset's masks are whole visible cubes (`pickcell twin render`
+    /// masks.png, as models/defect_scenes.py collects them), not top faces:
+    /// a cube then counts as found when an instance lies at least 90 % inside
+    /// it and covers at least 40 % of it.
+    #[arg(long)]
+    pub whole_cube_truth: bool,
     /// Write an overlay of every image with a missed or spurious face here,
     /// and list those faces on stdout.
     #[arg(long)]
@@ -299,7 +305,8 @@ fn ms(d: std::time::Duration) -> f64 {
 }
 
 fn print_times(times: &[SegmentTimes]) {
-    let stages: [(&str, fn(&SegmentTimes) -> f64); 4] = [
+    type Stage = (&'static str, fn(&SegmentTimes) -> f64);
+    let stages: [Stage; 4] = [
         ("pre", |t| ms(t.pre)),
         ("network", |t| ms(t.network)),
         ("post", |t| ms(t.post)),
@@ -412,13 +419,20 @@ struct TruthFace {
     overlap: Vec<u32>,
 }
 
+/// About half a 5 mm top face seen from the reference rig: faces smaller
+/// than this are mostly hidden slivers, reported apart.
+const LARGE_FACE_PX: u32 = 1000;
+
 #[derive(Default)]
 struct Report {
+    criterion: &'static str,
     images: usize,
     truths: usize,
     found: usize,
     truths_5mm: usize,
     found_5mm: usize,
+    truths_large: usize,
+    found_large: usize,
     defect_5mm: usize,
     found_defect_5mm: usize,
     predictions: usize,
@@ -431,12 +445,21 @@ struct Report {
 impl Report {
     fn print(&self) {
         let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
-        println!("{} images, {} truth faces", self.images, self.truths);
         println!(
-            "  recall (IoU >= 0.5)      {:6.2} % ({} / {})",
+            "{} images, {} truth faces; found = {}",
+            self.images, self.truths, self.criterion
+        );
+        println!(
+            "  recall                   {:6.2} % ({} / {})",
             pct(self.found, self.truths),
             self.found,
             self.truths
+        );
+        println!(
+            "  recall, faces >= {LARGE_FACE_PX} px {:6.2} % ({} / {})",
+            pct(self.found_large, self.truths_large),
+            self.found_large,
+            self.truths_large
         );
         println!(
             "  recall 5 mm              {:6.2} % ({} / {})",
@@ -457,11 +480,11 @@ impl Report {
             self.predictions
         );
         println!(
-            "  mean mask IoU (matched)  {:6.3}",
+            "  mean mask IoU (found)    {:6.3}",
             self.iou_sum / self.found.max(1) as f64
         );
         println!(
-            "  class right (matched)    {:6.2} %",
+            "  class right (found)      {:6.2} %",
             pct(self.class_right, self.found)
         );
         print_times(&self.times);
@@ -483,7 +506,14 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
         .iter()
         .map(|c| (c.id, !c.name.contains("10")))
         .collect();
-    let mut report = Report::default();
+    let mut report = Report {
+        criterion: if args.whole_cube_truth {
+            "an instance >= 90 % inside the cube covering >= 40 % of it"
+        } else {
+            "mask IoU >= 0.5"
+        },
+        ..Report::default()
+    };
     let mut segmenter: Option<Segmenter> = None;
     for img in &coco.images {
         let path = dir.join(&img.file_name);
@@ -552,12 +582,29 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                     (id, f64::from(inter) / f64::from(union.max(1)))
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1));
+            let found = if args.whole_cube_truth {
+                (1..=n_pred)
+                    .find(|&id| {
+                        let inter = f64::from(face.overlap[id]);
+                        inter >= 0.9 * f64::from(pred_area[id])
+                            && inter >= 0.4 * f64::from(face.area)
+                    })
+                    .map(|id| {
+                        let inter = face.overlap[id];
+                        let union = face.area + pred_area[id] - inter;
+                        (id, f64::from(inter) / f64::from(union.max(1)))
+                    })
+            } else {
+                best.filter(|(_, iou)| *iou >= 0.5)
+            };
             report.truths += 1;
             report.truths_5mm += usize::from(face.small);
+            report.truths_large += usize::from(face.area >= LARGE_FACE_PX);
             report.defect_5mm += usize::from(face.small && face.defect);
-            if let Some((id, iou)) = best.filter(|(_, iou)| *iou >= 0.5) {
+            if let Some((id, iou)) = found {
                 report.found += 1;
                 report.found_5mm += usize::from(face.small);
+                report.found_large += usize::from(face.area >= LARGE_FACE_PX);
                 report.found_defect_5mm += usize::from(face.small && face.defect);
                 report.iou_sum += iou;
                 pred_matched[id] = true;

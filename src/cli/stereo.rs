@@ -8,8 +8,9 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use serde::Serialize;
 
+use crate::vision::depth::Reprojector;
 use crate::vision::pfm::Pfm;
-use crate::vision::rectify::{Rectification, DEFAULT_ALPHA};
+use crate::vision::rectify::{Rectification, WorkingVolume, DEFAULT_ALPHA};
 use crate::vision::stereo::simd::Backend;
 use crate::vision::stereo::{Band, Paths, Roi, StereoMatcher, StereoParams, INVALID_DISPARITY};
 
@@ -43,12 +44,21 @@ pub struct Args {
 /// The matcher settings shared by `stereo` and `bench stereo`.
 #[derive(Debug, clap::Args)]
 pub struct MatcherArgs {
-    /// Smallest searched disparity, px (the band is [dmin, dmax)).
-    #[arg(long)]
-    pub dmin: u16,
+    /// Smallest searched disparity, px (the band is [dmin, dmax)); with
+    /// --calib and --bin it is derived from the bin.
+    #[arg(long, required_unless_present = "bin")]
+    pub dmin: Option<u16>,
     /// One past the largest searched disparity, px.
-    #[arg(long)]
-    pub dmax: u16,
+    #[arg(long, required_unless_present = "bin")]
+    pub dmax: Option<u16>,
+    /// Working volume "cx,cy,width,depth,floor_z,rim_z" (cell-frame bin
+    /// centre and size, floor and rim heights above the stage, mm): derive
+    /// band and ROI from it through the calibration (needs --calib).
+    #[arg(long, value_parser = parse_bin)]
+    pub bin: Option<WorkingVolume>,
+    /// Margin around the derived band and ROI, px.
+    #[arg(long, default_value_t = 8.0)]
+    pub margin: f64,
     /// Region of interest "x0,y0,x1,y1" in the left rectified image
     /// (default: whole image; always clipped to x >= dmax - 1).
     #[arg(long, value_parser = parse_roi)]
@@ -102,18 +112,43 @@ impl MatcherArgs {
 
     fn matcher(
         &self,
-        width: usize,
-        height: usize,
+        setup: &Setup,
         threads: usize,
         backend: Backend,
     ) -> anyhow::Result<StereoMatcher> {
-        let band = Band {
-            dmin: self.dmin,
-            dmax: self.dmax,
-        };
-        let roi = self.roi.unwrap_or(Roi::full(width, height));
-        StereoMatcher::with_backend(width, height, band, roi, self.params(threads)?, backend)
-            .context("setting up the stereo matcher")
+        let (width, height) = (setup.left.width, setup.left.height);
+        let roi = setup.roi.unwrap_or(Roi::full(width, height));
+        StereoMatcher::with_backend(
+            width,
+            height,
+            setup.band,
+            roi,
+            self.params(threads)?,
+            backend,
+        )
+        .context("setting up the stereo matcher")
+    }
+}
+
+fn parse_bin(text: &str) -> Result<WorkingVolume, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [cx, cy, w, d, floor, rim] if w > 0.0 && d > 0.0 && rim > floor => {
+            Ok(WorkingVolume::rectangle([cx, cy], [w, d], floor, rim))
+        }
+        [_, _, _, _, _, _] => Err(format!(
+            "{text:?}: need width, depth > 0 and rim_z > floor_z"
+        )),
+        _ => Err(format!(
+            "{text:?}: expected cx,cy,width,depth,floor_z,rim_z"
+        )),
     }
 }
 
@@ -167,36 +202,81 @@ fn load_pair(left: &Path, right: &Path) -> anyhow::Result<(Grey, Grey)> {
     Ok((l, r))
 }
 
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let (mut left, mut right) = load_pair(&args.left, &args.right)?;
-    if let Some(calib) = &args.calib {
+/// A rectified pair with its band and ROI, and the rectification if the
+/// pair was raw.
+struct Setup {
+    left: Grey,
+    right: Grey,
+    band: Band,
+    roi: Option<Roi>,
+    calibrated: Option<(calib::StereoRig, Rectification)>,
+}
+
+fn setup(
+    left: &Path,
+    right: &Path,
+    calib: Option<&Path>,
+    m: &MatcherArgs,
+) -> anyhow::Result<Setup> {
+    let (mut left_img, mut right_img) = load_pair(left, right)?;
+    let mut band = None;
+    let mut roi = m.roi;
+    let mut calibrated = None;
+    if let Some(calib) = calib {
         let rig = calib::StereoRig::load(calib)?;
-        if (rig.left.width as usize, rig.left.height as usize) != (left.width, left.height) {
+        if (rig.left.width as usize, rig.left.height as usize) != (left_img.width, left_img.height)
+        {
             bail!(
                 "{} is for {}x{} images, {} is {}x{}",
                 calib.display(),
                 rig.left.width,
                 rig.left.height,
-                args.left.display(),
-                left.width,
-                left.height
+                left.display(),
+                left_img.width,
+                left_img.height
             );
         }
-        let rect = Rectification::new(&rig, DEFAULT_ALPHA)
+        let mut rect = Rectification::new(&rig, DEFAULT_ALPHA)
             .with_context(|| format!("rectifying {}", calib.display()))?;
+        if let Some(volume) = &m.bin {
+            let (b, r) = rect
+                .fit_working_volume(&rig, volume, m.margin)
+                .with_context(|| format!("fitting the bin into the view of {}", calib.display()))?;
+            band = Some(b);
+            roi = roi.or(Some(r));
+        }
         let (lmap, rmap) = rect.maps(&rig);
-        let mut out = vec![0; left.pixels.len()];
-        lmap.apply(&left.pixels, &mut out);
-        std::mem::swap(&mut left.pixels, &mut out);
-        rmap.apply(&right.pixels, &mut out);
-        std::mem::swap(&mut right.pixels, &mut out);
+        let mut out = vec![0; left_img.pixels.len()];
+        lmap.apply(&left_img.pixels, &mut out);
+        std::mem::swap(&mut left_img.pixels, &mut out);
+        rmap.apply(&right_img.pixels, &mut out);
+        std::mem::swap(&mut right_img.pixels, &mut out);
+        calibrated = Some((rig, rect));
     }
-    let mut matcher = args.matcher.matcher(
-        left.width,
-        left.height,
-        args.matcher.threads,
-        Backend::detect(),
+    let band = match (m.dmin, m.dmax) {
+        (Some(dmin), Some(dmax)) => Band { dmin, dmax },
+        _ => band.context("give --dmin and --dmax, or --calib with --bin")?,
+    };
+    Ok(Setup {
+        left: left_img,
+        right: right_img,
+        band,
+        roi,
+        calibrated,
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let setup = setup(
+        &args.left,
+        &args.right,
+        args.calib.as_deref(),
+        &args.matcher,
     )?;
+    let mut matcher = args
+        .matcher
+        .matcher(&setup, args.matcher.threads, Backend::detect())?;
+    let (left, right) = (&setup.left, &setup.right);
     let mut disp = vec![0; left.width * left.height];
     let start = Instant::now();
     matcher.compute(&left.pixels, &right.pixels, &mut disp)?;
@@ -252,12 +332,20 @@ fn save_preview(
 /// per thread count, printed as JSON).
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
-    /// Left rectified image (PNG).
+    /// Left image (PNG; rectified, or raw with --calib).
     #[arg(long)]
     pub left: PathBuf,
-    /// Right rectified image (PNG).
+    /// Right image (PNG).
     #[arg(long)]
     pub right: PathBuf,
+    /// Calibration (TOML): rectify the raw pair first (not timed).
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    /// Ground-truth depth of the raw left image (PFM, mm along the left
+    /// optical axis, as `pickcell twin render` writes): report the depth
+    /// error of the matched pixels (needs --calib).
+    #[arg(long, requires = "calib")]
+    pub truth_depth: Option<PathBuf>,
     #[command(flatten)]
     pub matcher: MatcherArgs,
     /// Thread counts to time, comma separated (overrides --threads).
@@ -292,6 +380,55 @@ struct Report {
     runs: usize,
     timings: Vec<Timing>,
     valid_fraction_of_roi: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    depth_error_mm: Option<DepthError>,
+}
+
+#[derive(Serialize)]
+struct DepthError {
+    compared_pixels: usize,
+    median_abs_mm: f64,
+    p90_abs_mm: f64,
+    within_1mm: f64,
+}
+
+/// Compare matched depths with the truth of the raw left image: each
+/// matched rectified pixel goes back to the left camera, is projected into
+/// the raw image and compared with the truth's depth there.
+fn depth_error(setup: &Setup, disp: &[u16], truth: &Pfm) -> Option<DepthError> {
+    let (rig, rect) = setup.calibrated.as_ref()?;
+    let re = Reprojector::new(rig, rect);
+    let w = setup.left.width;
+    let mut errors: Vec<f64> = Vec::new();
+    for (i, &d) in disp.iter().enumerate() {
+        let (u, v) = ((i % w) as f64, (i / w) as f64);
+        let Some(p_rect) = re.rectified(u, v, d) else {
+            continue;
+        };
+        let p_left = nalgebra::Point3::from(rect.r1.transpose() * p_rect.coords);
+        let Some(px) = rig.left.project(&p_left) else {
+            continue;
+        };
+        let (x, y) = (px.x.round(), px.y.round());
+        if x < 0.0 || y < 0.0 || x >= truth.width as f64 || y >= truth.height as f64 {
+            continue;
+        }
+        let t = f64::from(truth.data[y as usize * truth.width + x as usize]);
+        if t.is_finite() && t > 0.0 {
+            errors.push((p_left.z - t).abs());
+        }
+    }
+    if errors.is_empty() {
+        return None;
+    }
+    errors.sort_by(f64::total_cmp);
+    let n = errors.len();
+    Some(DepthError {
+        compared_pixels: n,
+        median_abs_mm: errors[n / 2],
+        p90_abs_mm: errors[n * 9 / 10],
+        within_1mm: errors.iter().filter(|&&e| e <= 1.0).count() as f64 / n as f64,
+    })
 }
 
 fn backend(name: &str) -> anyhow::Result<Backend> {
@@ -307,7 +444,14 @@ fn backend(name: &str) -> anyhow::Result<Backend> {
 }
 
 pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
-    let (left, right) = load_pair(&args.left, &args.right)?;
+    let setup = setup(
+        &args.left,
+        &args.right,
+        args.calib.as_deref(),
+        &args.matcher,
+    )?;
+    let (left, right) = (&setup.left, &setup.right);
+    let truth = args.truth_depth.as_deref().map(Pfm::load).transpose()?;
     if args.runs == 0 || args.thread_counts.is_empty() {
         bail!("need at least one run and one thread count");
     }
@@ -316,9 +460,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let mut timings = Vec::new();
     let mut first = None;
     for &threads in &args.thread_counts {
-        let mut matcher = args
-            .matcher
-            .matcher(left.width, left.height, threads, backend)?;
+        let mut matcher = args.matcher.matcher(&setup, threads, backend)?;
         matcher.compute(&left.pixels, &right.pixels, &mut disp)?;
         let mut ms: Vec<f64> = (0..args.runs)
             .map(|_| {
@@ -337,26 +479,30 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         if first.is_none() {
             let roi = matcher.roi();
             let valid = disp.iter().filter(|&&d| d != INVALID_DISPARITY).count();
+            let error = truth.as_ref().and_then(|t| depth_error(&setup, &disp, t));
             first = Some((
                 roi,
                 valid as f64 / ((roi.x1 - roi.x0) * (roi.y1 - roi.y0)) as f64,
+                error,
             ));
             if let Some(out) = &args.out {
                 Pfm::from_disparity16(left.width, left.height, &disp).save(out)?;
             }
         }
     }
-    let (roi, valid_fraction_of_roi) = first.expect("at least one thread count ran");
+    let (roi, valid_fraction_of_roi, depth_error_mm) =
+        first.expect("at least one thread count ran");
     let report = Report {
         width: left.width,
         height: left.height,
-        band: [args.matcher.dmin, args.matcher.dmax],
+        band: [setup.band.dmin, setup.band.dmax],
         roi: [roi.x0, roi.y0, roi.x1, roi.y1],
         backend: format!("{backend:?}"),
         paths: format!("{:?}", args.matcher.paths),
         runs: args.runs,
         timings,
         valid_fraction_of_roi,
+        depth_error_mm,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(ExitCode::SUCCESS)

@@ -4,16 +4,21 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use anyhow::Context;
 use twin::arm::tool::{ToolGeometry, ToolKind};
 use twin::arm::ArmConfig;
 use twin::events::EventLog;
 use twin::faults::Faults;
-use twin::serve::{ServeOptions, Server};
+use twin::render::ArmOccluder;
+use twin::serve::{ServeOptions, Server, ToolState};
+use twin::world::World;
 
 use super::twin_render;
+use crate::camera::twin_source::TwinPublisher;
 use crate::service::signals::StopRequest;
 
 /// Serve the simulated arm: `pickcell twin --serial-link /tmp/pickcell-dobot`.
@@ -59,6 +64,16 @@ struct ServeArgs {
     /// Command queue capacity.
     #[arg(long, default_value_t = twin::arm::queue::DEFAULT_CAPACITY)]
     queue_capacity: usize,
+    /// iceoryx2 service to publish the cameras' stereo pairs on.
+    #[arg(long, value_name = "SERVICE", default_value = "pickcell/stereo")]
+    frames: String,
+    /// Calibration of the simulated cameras (calib.toml); default: the
+    /// reference rig looking at the scene's bin.
+    #[arg(long, value_name = "FILE")]
+    calib: Option<PathBuf>,
+    /// Write the calibration in use here, for the controller.
+    #[arg(long, value_name = "FILE")]
+    calib_out: Option<PathBuf>,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -91,9 +106,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
-    let link = args
-        .serial_link
-        .context("--serial-link PATH is needed to serve the arm (or give a subcommand; see --help)")?;
+    let link = args.serial_link.context(
+        "--serial-link PATH is needed to serve the arm (or give a subcommand; see --help)",
+    )?;
     let world = match &args.scene {
         Some(path) => twin::scene::load(path)?,
         None => twin::scene::parse("", "<empty scene>")?,
@@ -116,13 +131,64 @@ fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let arm = ArmConfig {
         tool,
         queue_capacity: args.queue_capacity,
-        geometry: ToolGeometry { push_aside: args.push_aside, ..ToolGeometry::default() },
+        geometry: ToolGeometry {
+            push_aside: args.push_aside,
+            ..ToolGeometry::default()
+        },
         ..ArmConfig::default()
     };
     let stop = StopRequest::install().context("installing the signal handlers")?;
-    let options = ServeOptions { link, speed: args.speed, arm, faults, events };
-    let mut server = Server::open(options, Arc::new(Mutex::new(world)))?;
+    let options = ServeOptions {
+        link,
+        speed: args.speed,
+        arm,
+        faults,
+        events,
+    };
+    let rig = twin_render::rig_for(&world, args.calib.as_deref())?;
+    if let Some(out) = &args.calib_out {
+        rig.save(out)?;
+    }
+    let world = Arc::new(Mutex::new(world));
+    let mut server = Server::open(options, Arc::clone(&world))?;
+    let changed = Arc::new(AtomicBool::new(true));
+    let flag = Arc::clone(&changed);
+    server.on_world_change(Box::new(move || flag.store(true, Ordering::Relaxed)));
+    let cameras = {
+        let (stop, tool, service) = (stop.clone(), server.tool_state(), args.frames.clone());
+        std::thread::Builder::new()
+            .name("twin-cameras".into())
+            .spawn(move || publish_frames(&service, rig, &world, &tool, &changed, &stop))?
+    };
     println!("{}", server.link().display());
     server.run(|| stop.requested())?;
+    cameras
+        .join()
+        .map_err(|_| anyhow::anyhow!("the twin's camera thread panicked"))??;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The twin's cameras: a new pair after every change of the world and on
+/// every request. The world is copied out of its lock before rendering, so
+/// the arm never waits for a render.
+fn publish_frames(
+    service: &str,
+    rig: calib::StereoRig,
+    world: &Mutex<World>,
+    tool: &Mutex<ToolState>,
+    changed: &AtomicBool,
+    stop: &StopRequest,
+) -> anyhow::Result<()> {
+    let mut publisher = TwinPublisher::new(service, rig)?;
+    while !stop.requested() {
+        let requested = publisher.wait_for_request(Duration::from_millis(50))?;
+        if requested || changed.swap(false, Ordering::Relaxed) {
+            let snapshot = world.lock().expect("world lock").clone();
+            let arm = ArmOccluder {
+                tool: tool.lock().expect("tool lock").frame,
+            };
+            publisher.publish(&snapshot, Some(&arm))?;
+        }
+    }
+    Ok(())
 }

@@ -64,7 +64,8 @@ pub fn load_render_config(path: Option<&Path>) -> anyhow::Result<RenderConfig> {
     let Some(path) = path else {
         return Ok(RenderConfig::default());
     };
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     toml::from_str(&text).with_context(|| format!("{}", path.display()))
 }
 
@@ -75,7 +76,9 @@ pub fn run_render(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     let renderer = Renderer::new(rig, config);
     let rays = started.elapsed();
-    let arm = args.arm.map(|p| ArmOccluder { tool: Isometry3::new(p.coords, Vector3::zeros()) });
+    let arm = args.arm.map(|p| ArmOccluder {
+        tool: Isometry3::new(p.coords, Vector3::zeros()),
+    });
     let started = Instant::now();
     let pair = render_pair(&renderer, &world, arm.as_ref(), args.seed);
     let rendered = started.elapsed();

@@ -51,6 +51,8 @@ pub struct Config {
     pub service: Service,
     pub place: Place,
     pub ipc: Ipc,
+    pub bin: Bin,
+    pub segment: Segment,
 }
 
 /// Which end effector is mounted on the arm.
@@ -458,6 +460,48 @@ impl Default for Place {
     }
 }
 
+/// The bin the workpieces lie in: its floor and rim bound the volume the
+/// stereo matcher searches.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Bin {
+    /// Floor size (x, y), mm.
+    pub size_mm: [f64; 2],
+    /// Wall height above the stage, mm.
+    pub wall_mm: f64,
+    /// Floor centre in the cell frame (x, y), mm.
+    pub centre_mm: [f64; 2],
+}
+
+impl Default for Bin {
+    fn default() -> Self {
+        Bin {
+            size_mm: [120.0, 100.0],
+            wall_mm: 20.0,
+            centre_mm: [200.0, 50.0],
+        }
+    }
+}
+
+/// The instance segmentation network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Segment {
+    /// The ONNX model; relative paths resolve against this file.
+    pub model: PathBuf,
+    /// Detections below this score are dropped.
+    pub min_score: f32,
+}
+
+impl Default for Segment {
+    fn default() -> Self {
+        Segment {
+            model: PathBuf::from("../models/segment.onnx"),
+            min_score: 0.5,
+        }
+    }
+}
+
 /// Inter-process communication between `pickcell camera` and `pickcell run`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -525,6 +569,7 @@ impl Config {
             &mut self.calibration.file,
             &mut self.console.tty,
             &mut self.service.state_dir,
+            &mut self.segment.model,
         ] {
             if path.is_relative() {
                 *path = base.join(&*path);

@@ -147,6 +147,23 @@ fn a_disparity_band_parses_and_a_bad_one_is_refused() {
 }
 
 #[test]
+fn the_bin_and_the_segmenter_are_checked() {
+    assert_eq!(
+        error_of("[bin]\nsize_mm = [120.0, 5.0]\n"),
+        "config/cell.toml:2:1: bin.size_mm: must be between 10 and 400, got 5"
+    );
+    assert_eq!(
+        error_of("[segment]\nmin_score = 1.5\n"),
+        "config/cell.toml:2:1: segment.min_score: must be between 0 and 1, got 1.5"
+    );
+    let config = Config::parse("", Path::new("/etc/pickcell/pickcell.toml")).unwrap();
+    assert_eq!(
+        config.segment.model,
+        Path::new("/etc/pickcell/../models/segment.onnx")
+    );
+}
+
+#[test]
 fn a_bad_pin_hash_is_refused() {
     let message = error_of("[console]\npin_hash = \"2468\"\n");
     assert!(

@@ -194,6 +194,35 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
     range("place.z_mm", p.z_mm, Z_MM.0, Z_MM.1)?;
     range("place.r_deg", p.r_deg, -90.0, 90.0)?;
 
+    let bin = &c.bin;
+    range(
+        "bin.size_mm",
+        bin.size_mm[0].min(bin.size_mm[1]),
+        10.0,
+        400.0,
+    )?;
+    range(
+        "bin.size_mm",
+        bin.size_mm[0].max(bin.size_mm[1]),
+        10.0,
+        400.0,
+    )?;
+    range("bin.wall_mm", bin.wall_mm, 0.0, 200.0)?;
+    let [x, y] = bin.centre_mm;
+    let radius = x.hypot(y);
+    if !(REACH_MM.0..=REACH_MM.1).contains(&radius) {
+        return Err(invalid(
+            "bin.centre_mm",
+            format!(
+                "({x}, {y}) is {radius:.1} mm from the arm's axis; the arm reaches {} to {} mm",
+                REACH_MM.0, REACH_MM.1
+            ),
+        ));
+    }
+
+    not_empty("segment.model", &c.segment.model)?;
+    range("segment.min_score", c.segment.min_score, 0.0, 1.0)?;
+
     // iceoryx2 service names are 1 to 255 bytes.
     let len = c.ipc.service.len();
     if !(1..=255).contains(&len) {

@@ -13,7 +13,8 @@
 //! close. The turn sweeps the jaws through an arc (the reference's range of
 //! angle Theta), so each direction touches different neighbours. Because
 //! the jaws turn around the target at grasp depth, `opening_mm` must clear
-//! the target's diagonal; [`GripperParams::check`] enforces that.
+//! the target's diagonal; a cube the jaws do not fit
+//! ([`GripperParams::fits`]) is not picked.
 //!
 //! Suction model. A cup of `cup_diameter_mm` comes straight down onto the
 //! centre of the top face; it touches any other workpiece that reaches
@@ -60,33 +61,28 @@ impl Default for GripperParams {
 }
 
 impl GripperParams {
-    /// The open jaws must clear the target cube's diagonal while turning,
-    /// and the grasp must go below the top face but not below the cube.
-    pub fn check(&self, edge_mm: f32) -> Result<(), ContactError> {
-        let need = edge_mm * std::f32::consts::SQRT_2 + 2.0 * self.clearance_mm;
-        if !(self.opening_mm > need) {
-            return Err(ContactError::OpeningTooSmall {
-                opening_mm: self.opening_mm,
-                edge_mm,
-                need_mm: need,
-            });
-        }
+    /// The dimensions must be positive numbers.
+    pub fn check(&self) -> Result<(), ContactError> {
         let positive = [
             ("jaw_width_mm", self.jaw_width_mm),
             ("jaw_depth_mm", self.jaw_depth_mm),
             ("jaw_height_mm", self.jaw_height_mm),
+            ("opening_mm", self.opening_mm),
+            ("grasp_depth_mm", self.grasp_depth_mm),
             ("sweep_step_deg", self.sweep_step_deg),
         ];
-        if let Some((name, value)) = positive.into_iter().find(|(_, v)| !(*v > 0.0)) {
-            return Err(ContactError::Param { name, value });
+        match positive.into_iter().find(|(_, v)| v.is_nan() || *v <= 0.0) {
+            Some((name, value)) => Err(ContactError::Param { name, value }),
+            None => Ok(()),
         }
-        if !(self.grasp_depth_mm > 0.0 && self.grasp_depth_mm < edge_mm) {
-            return Err(ContactError::Param {
-                name: "grasp_depth_mm",
-                value: self.grasp_depth_mm,
-            });
-        }
-        Ok(())
+    }
+
+    /// Whether the jaws can take a cube of `edge_mm`: open, they must clear
+    /// its diagonal (plus clearance) while turning around it, and the grasp
+    /// must end above the cube's bottom.
+    pub fn fits(&self, edge_mm: f32) -> bool {
+        let need = edge_mm * std::f32::consts::SQRT_2 + 2.0 * self.clearance_mm;
+        self.opening_mm > need && self.grasp_depth_mm < edge_mm
     }
 }
 
@@ -111,14 +107,6 @@ impl Default for SuctionParams {
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ContactError {
-    #[error(
-        "gripper opening_mm = {opening_mm} cannot turn around a {edge_mm} mm cube (needs more than {need_mm:.1} mm: diagonal plus clearance)"
-    )]
-    OpeningTooSmall {
-        opening_mm: f32,
-        edge_mm: f32,
-        need_mm: f32,
-    },
     #[error("tool parameter {name} = {value} is out of range")]
     Param { name: &'static str, value: f32 },
 }
@@ -445,7 +433,7 @@ mod tests {
     #[test]
     fn isolated_cube_is_free() {
         let g = GripperParams::default();
-        g.check(10.0).unwrap();
+        g.check().unwrap();
         let far = [
             cube(1, 40.0, 0.0, 10.0, 0.0),
             cube(2, 0.0, -40.0, 20.0, 10.0),
@@ -511,11 +499,23 @@ mod tests {
             opening_mm: 14.0,
             ..GripperParams::default()
         };
-        assert!(matches!(
-            g.check(10.0),
-            Err(ContactError::OpeningTooSmall { .. })
-        ));
-        assert!(g.check(5.0).is_ok());
+        assert!(!g.fits(10.0) && g.fits(5.0));
+        let deep = GripperParams {
+            grasp_depth_mm: 5.0,
+            ..GripperParams::default()
+        };
+        assert!(deep.fits(10.0) && !deep.fits(5.0));
+        let bad = GripperParams {
+            jaw_depth_mm: 0.0,
+            ..GripperParams::default()
+        };
+        assert_eq!(
+            bad.check(),
+            Err(ContactError::Param {
+                name: "jaw_depth_mm",
+                value: 0.0
+            })
+        );
     }
 
     #[test]

@@ -117,9 +117,7 @@ pub struct Planner {
 impl Planner {
     pub fn new(params: PlanParams) -> Result<Self, PlanError> {
         if let Tool::Gripper(g) = &params.tool {
-            for class in [CubeClass::Edge5, CubeClass::Edge10] {
-                g.check(class.edge_mm())?;
-            }
+            g.check()?;
         }
         Ok(Self {
             fuser: Fuser::new(params.fuse.clone())?,
@@ -185,6 +183,7 @@ impl Planner {
                 image_angle,
                 angle_deg,
                 contacts: None,
+                // Set below, once every row's contacts are known.
                 status: Status::Pickable { free_ways: 0 },
             });
         }
@@ -304,16 +303,25 @@ pub(crate) mod tests {
     use crate::vision::fuse::INVALID_DISPARITY;
 
     /// A scene of squares in a 1280 x 1024 view with their top-face heights:
-    /// `(u, v, side px, image angle, z mm)`. Pixels outside every square
-    /// are the stage (z = 0). Returns the image, the disparity and the
-    /// instances.
+    /// `(u, v, side px, image angle, z mm)`, later squares lying on earlier
+    /// ones (their pixels leave the earlier masks). Pixels outside every
+    /// square are the stage (z = 0). Returns the image, the disparity and
+    /// the instances.
     pub(crate) fn scene(
         squares: &[(f32, f32, f32, f32, f32)],
     ) -> (Vec<u8>, Vec<u16>, Vec<Instance>) {
         let cam = DownCamera::standard();
         let geometry: Vec<(f32, f32, f32, f32)> =
             squares.iter().map(|q| (q.0, q.1, q.2, q.3)).collect();
-        let synth = render(1280, 1024, &geometry);
+        let mut synth = render(1280, 1024, &geometry);
+        let masks: Vec<_> = synth.instances.iter().map(|i| i.mask.clone()).collect();
+        for (i, inst) in synth.instances.iter_mut().enumerate() {
+            let bbox = inst.mask.bbox();
+            let own = inst.mask.clone();
+            inst.mask = crate::vision::instance::Mask::from_fn(bbox, |x, y| {
+                own.contains(x, y) && !masks[i + 1..].iter().any(|m| m.contains(x, y))
+            });
+        }
         let mut disp = vec![cam.disp16(0.0).round() as u16; 1280 * 1024];
         for (inst, q) in synth.instances.iter().zip(squares) {
             for (x, y) in inst.mask.pixels() {
@@ -362,6 +370,28 @@ pub(crate) mod tests {
             );
             assert_eq!(row.contacts.as_ref().unwrap().to_string(), "no");
         }
+        assert_eq!(plan.choice.picked(), Some(1));
+    }
+
+    #[test]
+    fn a_cube_under_another_is_blocked_and_the_top_one_taken() {
+        let plan = run(
+            &[
+                (600.0, 500.0, 40.0, 0.0, 10.0),
+                (620.0, 500.0, 42.0, 0.0, 20.0),
+            ],
+            PlanParams::default(),
+        );
+        assert_eq!(plan.rows[0].layer, Some(1));
+        assert_eq!(plan.rows[1].layer, Some(2));
+        assert_eq!(
+            plan.rows[0].status,
+            Status::Unpickable(select::Why::Blocked)
+        );
+        assert_eq!(
+            plan.rows[0].contacts.as_ref().unwrap().to_string(),
+            "c:1 or cc:1"
+        );
         assert_eq!(plan.choice.picked(), Some(1));
     }
 

@@ -32,6 +32,8 @@ pub enum Why {
     Tilted { tilt_deg: f32, limit_deg: f32 },
     /// Every way of taking it touches another workpiece.
     Blocked,
+    /// The gripper's jaws do not fit this size of cube.
+    ToolDoesNotFit,
 }
 
 impl fmt::Display for Why {
@@ -55,6 +57,7 @@ impl fmt::Display for Why {
                 limit_deg,
             } => write!(f, "tilted {tilt_deg:.0} deg, limit {limit_deg:.0}"),
             Why::Blocked => f.write_str("blocked"),
+            Why::ToolDoesNotFit => f.write_str("the gripper does not fit this cube"),
         }
     }
 }
@@ -102,6 +105,7 @@ pub enum NoPick {
         tilted: usize,
         no_depth: usize,
         no_angle: usize,
+        tool_does_not_fit: usize,
     },
 }
 
@@ -114,12 +118,14 @@ impl fmt::Display for NoPick {
                 tilted,
                 no_depth,
                 no_angle,
+                tool_does_not_fit,
             } => {
                 let parts = [
                     (*blocked, "blocked"),
                     (*tilted, "tilted past the tool's limit"),
                     (*no_depth, "too little depth"),
                     (*no_angle, "no angle"),
+                    (*tool_does_not_fit, "too big or small for the gripper"),
                 ];
                 let total: usize = parts.iter().map(|p| p.0).sum();
                 f.write_str("nothing can be picked safely:")?;
@@ -168,6 +174,11 @@ pub fn status(row: &Row, tool: &Tool) -> Status {
         Tool::Gripper(g) => g.max_tilt_deg,
         Tool::Suction(s) => s.max_tilt_deg,
     };
+    if let Tool::Gripper(g) = tool {
+        if !g.fits(row.class.edge_mm()) {
+            return Status::Unpickable(Why::ToolDoesNotFit);
+        }
+    }
     if face.tilt_deg > limit_deg {
         return Status::Unpickable(Why::Tilted {
             tilt_deg: face.tilt_deg,
@@ -222,6 +233,7 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
             tilted: count(|w| matches!(w, Why::Tilted { .. })),
             no_depth: count(|w| matches!(w, Why::NoDepth(_))),
             no_angle: count(|w| matches!(w, Why::NoAngle)),
+            tool_does_not_fit: count(|w| matches!(w, Why::ToolDoesNotFit)),
         });
     };
     let turn = match (tool, &row.contacts, row.angle_deg) {
@@ -374,7 +386,8 @@ mod tests {
                 blocked: 1,
                 tilted: 1,
                 no_depth: 1,
-                no_angle: 1
+                no_angle: 1,
+                tool_does_not_fit: 0,
             })
         );
         let Choice::None(why) = c else { panic!() };

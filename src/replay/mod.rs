@@ -7,7 +7,7 @@
 //! Because the cell is a pure function of its state and inputs, `replay`
 //! can re-run every step from the snapshot and compare the recomputed line
 //! with the recorded one byte for byte.
-mod record;
+pub mod record;
 
 pub use record::{log_files, LogLimits, RecordError, RotatingLog};
 

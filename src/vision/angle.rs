@@ -576,7 +576,7 @@ pub(crate) mod tests {
         let sq = [c(10, 0), c(40, 10), c(30, 40), c(0, 30)];
         for points in [&sq[..], &sq[..3]] {
             let a = reference_angle(&params, points, &mut scratch).unwrap();
-            assert!((a.deg - 18.434949).abs() < 1e-3, "{}", a.deg);
+            assert!((a.deg - 18.435).abs() < 1e-3, "{}", a.deg);
         }
     }
 

@@ -139,20 +139,39 @@ fn sobel_kernels(ksize: usize) -> Result<(Vec<i32>, Vec<i32>), CornerError> {
 }
 
 /// The Harris detector with its working buffers, reused from frame to frame.
+/// Each filter runs tap by tap over whole rows (slices), which the compiler
+/// vectorises; rows are padded by reflection so that no pixel loop reflects.
 #[derive(Debug)]
 pub struct Harris {
     params: HarrisParams,
     smooth: Vec<i32>,
     deriv: Vec<i32>,
-    scale: f64,
-    /// Intermediate column-filtered rows for the separable Sobel.
+    scale: f32,
+    /// Border margin of the padded rows: the widest filter reach.
+    pad: usize,
+    /// Reflect-101 source row of row `y - pad`.
+    rows: Vec<usize>,
+    /// One padded row of column-filtered values (smoothed for Dx,
+    /// differentiated for Dy), and the derivatives of the row.
     col_smooth: Vec<i32>,
     col_deriv: Vec<i32>,
-    /// `(Dx^2, Dx Dy, Dy^2)` per pixel, then the box sums.
-    cov: Vec<[f64; 3]>,
-    row_sum: Vec<[f64; 3]>,
+    dx: Vec<i32>,
+    dy: Vec<i32>,
+    /// `Dx^2`, `Dx Dy`, `Dy^2` planes, box-summed in place.
+    planes: [Vec<f32>; 3],
+    /// One padded row, and the horizontal box sums.
+    padded: Vec<f32>,
+    row_sum: [Vec<f32>; 3],
     response: Vec<f32>,
     width: usize,
+}
+
+/// Fill `row[..pad]` and `row[pad + n..]` by reflect-101 of `row[pad..pad + n]`.
+fn reflect_ends<T: Copy>(row: &mut [T], pad: usize, n: usize) {
+    for k in 0..pad {
+        row[pad - 1 - k] = row[pad + reflect101(-1 - k as isize, n)];
+        row[pad + n + k] = row[pad + reflect101((n + k) as isize, n)];
+    }
 }
 
 impl Harris {
@@ -164,14 +183,19 @@ impl Harris {
         let scale =
             1.0 / (f64::from(1u32 << (params.ksize - 1)) * params.block_size as f64 * 255.0);
         Ok(Self {
+            pad: params.block_size.max(params.ksize),
             params,
             smooth,
             deriv,
-            scale,
+            scale: scale as f32,
+            rows: Vec::new(),
             col_smooth: Vec::new(),
             col_deriv: Vec::new(),
-            cov: Vec::new(),
-            row_sum: Vec::new(),
+            dx: Vec::new(),
+            dy: Vec::new(),
+            planes: Default::default(),
+            padded: Vec::new(),
+            row_sum: Default::default(),
             response: Vec::new(),
             width: 0,
         })
@@ -183,70 +207,102 @@ impl Harris {
 
     /// Compute the response image (row-major, same size as `img`).
     pub fn response(&mut self, img: GrayView<'_>) -> &[f32] {
-        let (w, h) = (img.width, img.height);
+        let (w, h, pad) = (img.width, img.height, self.pad);
         self.width = w;
-        self.cov.clear();
-        self.cov.resize(w * h, [0.0; 3]);
-        self.col_smooth.resize(w, 0);
-        self.col_deriv.resize(w, 0);
+        self.rows.clear();
+        self.rows
+            .extend((0..h + 2 * pad).map(|j| reflect101(j as isize - pad as isize, h)));
+        for buf in [&mut self.col_smooth, &mut self.col_deriv] {
+            buf.resize(w + 2 * pad, 0);
+        }
+        for buf in [&mut self.dx, &mut self.dy] {
+            buf.resize(w, 0);
+        }
+        for plane in &mut self.planes {
+            plane.resize(w * h, 0.0);
+        }
         let (ks, kd) = (&self.smooth, &self.deriv);
-        let (rs, rd) = (ks.len() as isize / 2, kd.len() as isize / 2);
+        let (rs, rd) = (ks.len() / 2, kd.len() / 2);
         for y in 0..h {
-            // Column pass: the vertical smoothing (for Dx) and the vertical
-            // derivative (for Dy) of every column of this row.
-            for x in 0..w {
-                let at = |dy: isize| i32::from(img.data[reflect101(y as isize + dy, h) * w + x]);
-                self.col_smooth[x] = ks.iter().zip(-rs..).map(|(&c, d)| c * at(d)).sum();
-                self.col_deriv[x] = kd.iter().zip(-rd..).map(|(&c, d)| c * at(d)).sum();
+            // Column pass over whole rows: vertical smoothing (for Dx) and
+            // vertical derivative (for Dy).
+            for (out, kernel, reach) in [
+                (&mut self.col_smooth, ks, rs),
+                (&mut self.col_deriv, kd, rd),
+            ] {
+                let out = &mut out[pad..pad + w];
+                out.fill(0);
+                for (&c, &r) in kernel.iter().zip(&self.rows[y + pad - reach..]) {
+                    for (o, &p) in out.iter_mut().zip(&img.data[r * w..(r + 1) * w]) {
+                        *o += c * i32::from(p);
+                    }
+                }
             }
+            reflect_ends(&mut self.col_smooth, pad, w);
+            reflect_ends(&mut self.col_deriv, pad, w);
             // Row pass: horizontal derivative for Dx, smoothing for Dy.
-            for x in 0..w {
-                let xi = x as isize;
-                let dx: i32 = kd
-                    .iter()
-                    .zip(-rd..)
-                    .map(|(&c, d)| c * self.col_smooth[reflect101(xi + d, w)])
-                    .sum();
-                let dy: i32 = ks
-                    .iter()
-                    .zip(-rs..)
-                    .map(|(&c, d)| c * self.col_deriv[reflect101(xi + d, w)])
-                    .sum();
-                let (dx, dy) = (f64::from(dx) * self.scale, f64::from(dy) * self.scale);
-                self.cov[y * w + x] = [dx * dx, dx * dy, dy * dy];
+            for (out, src, kernel, reach) in [
+                (&mut self.dx, &self.col_smooth, kd, rd),
+                (&mut self.dy, &self.col_deriv, ks, rs),
+            ] {
+                out.fill(0);
+                for (j, &c) in kernel.iter().enumerate() {
+                    let start = pad - reach + j;
+                    for (o, &p) in out.iter_mut().zip(&src[start..start + w]) {
+                        *o += c * p;
+                    }
+                }
+            }
+            let [a, b, c] = &mut self.planes;
+            let row = y * w..(y + 1) * w;
+            let it = a[row.clone()]
+                .iter_mut()
+                .zip(&mut b[row.clone()])
+                .zip(&mut c[row]);
+            for (((a, b), c), (&dx, &dy)) in it.zip(self.dx.iter().zip(&self.dy)) {
+                let (dx, dy) = (dx as f32 * self.scale, dy as f32 * self.scale);
+                (*a, *b, *c) = (dx * dx, dx * dy, dy * dy);
             }
         }
         self.box_sum(w, h);
-        let k = f64::from(self.params.k);
+        let k = self.params.k;
+        let [a, b, c] = &self.planes;
         self.response.clear();
-        self.response.extend(self.cov.iter().map(|&[a, b, c]| {
-            let trace = a + c;
-            (a * c - b * b - k * trace * trace) as f32
-        }));
+        self.response
+            .extend(a.iter().zip(b).zip(c).map(|((&a, &b), &c)| {
+                let trace = a + c;
+                a * c - b * b - k * trace * trace
+            }));
         &self.response
     }
 
-    /// Unnormalised box sum of `cov` over the block, anchor `block / 2`,
-    /// reflect-101 border; in place, via `row_sum`.
+    /// Unnormalised box sum of each plane over the block, anchor
+    /// `block / 2`, reflect-101 border; in place.
     fn box_sum(&mut self, w: usize, h: usize) {
-        let block = self.params.block_size as isize;
-        let lo = -(block / 2);
-        let add = |a: [f64; 3], b: [f64; 3]| [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
-        self.row_sum.clear();
-        self.row_sum.resize(w * h, [0.0; 3]);
-        for y in 0..h {
-            let row = &self.cov[y * w..(y + 1) * w];
-            for x in 0..w {
-                self.row_sum[y * w + x] = (lo..lo + block)
-                    .map(|d| row[reflect101(x as isize + d, w)])
-                    .fold([0.0; 3], add);
+        let (block, pad) = (self.params.block_size, self.pad);
+        let start = pad - block / 2;
+        self.padded.resize(w + 2 * pad, 0.0);
+        for (plane, sums) in self.planes.iter_mut().zip(&mut self.row_sum) {
+            sums.resize(w * h, 0.0);
+            for y in 0..h {
+                self.padded[pad..pad + w].copy_from_slice(&plane[y * w..(y + 1) * w]);
+                reflect_ends(&mut self.padded, pad, w);
+                let out = &mut sums[y * w..(y + 1) * w];
+                out.fill(0.0);
+                for j in 0..block {
+                    for (o, &p) in out.iter_mut().zip(&self.padded[start + j..start + j + w]) {
+                        *o += p;
+                    }
+                }
             }
-        }
-        for y in 0..h {
-            for x in 0..w {
-                self.cov[y * w + x] = (lo..lo + block)
-                    .map(|d| self.row_sum[reflect101(y as isize + d, h) * w + x])
-                    .fold([0.0; 3], add);
+            for y in 0..h {
+                let out = &mut plane[y * w..(y + 1) * w];
+                out.fill(0.0);
+                for &r in &self.rows[y + start..y + start + block] {
+                    for (o, &p) in out.iter_mut().zip(&sums[r * w..(r + 1) * w]) {
+                        *o += p;
+                    }
+                }
             }
         }
     }
@@ -257,7 +313,7 @@ impl Harris {
     pub fn candidates(&self, out: &mut Vec<Corner>) {
         out.clear();
         let max = self.response.iter().copied().fold(f32::MIN, f32::max);
-        if !(max > 0.0) {
+        if max <= 0.0 {
             return;
         }
         let threshold = self.params.rel_threshold * max;

@@ -217,10 +217,10 @@ impl Fuser {
     pub fn new(params: FuseParams) -> Result<Self, FuseError> {
         let bad = |name, value: f64, why| Err(FuseError::Param { name, value, why });
         let [lo, hi] = params.z_range_mm;
-        if !(params.bin_width_mm > 0.0) {
+        if params.bin_width_mm.is_nan() || params.bin_width_mm <= 0.0 {
             return bad("bin_width_mm", params.bin_width_mm.into(), "must be > 0");
         }
-        if !(lo < hi) {
+        if lo.is_nan() || hi.is_nan() || lo >= hi {
             return bad("z_range_mm", hi.into(), "upper end must exceed the lower");
         }
         let bins = ((hi - lo) / params.bin_width_mm).ceil() as usize + 2;
@@ -235,7 +235,7 @@ impl Fuser {
             let n = params.min_valid_pixels as f64;
             return bad("min_valid_pixels", n, "a plane needs at least 3");
         }
-        if !(params.plane_inlier_mm > 0.0) {
+        if params.plane_inlier_mm.is_nan() || params.plane_inlier_mm <= 0.0 {
             return bad(
                 "plane_inlier_mm",
                 params.plane_inlier_mm.into(),

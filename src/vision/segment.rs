@@ -356,79 +356,14 @@ impl Segmenter {
     /// Seeds from connected cores, growth over face cells, per-instance
     /// score; fills `grid` with kept instance ids.
     fn label_grid(&mut self, logits: &[f32]) {
-        let cells = self.out_w * self.out_h;
-        let face = &logits[FACE * cells..][..cells];
-        let core = &logits[CORE * cells..][..cells];
-        let face_logit = logit(self.config.face_threshold);
-        let core_logit = logit(self.config.core_threshold);
-        let (w, h) = (self.out_w, self.out_h);
-        let grid = &mut self.grid;
-        let queue = &mut self.queue;
-        let tallies = &mut self.tallies;
-        grid.fill(NO_SEED);
-        queue.clear();
-        tallies.clear();
-        // tallies[0] stands for the background so that ids index directly.
-        tallies.push(Tally::default());
-
-        // 1. Connected cores (4-neighbour) become seeds; the cells of each
-        //    component sit contiguously in `queue`, so a too-small one is
-        //    undone in place.
-        for start in 0..cells {
-            if grid[start] != NO_SEED || core[start] <= core_logit || face[start] <= face_logit {
-                continue;
-            }
-            let id = tallies.len() as u16;
-            let first = queue.len();
-            grid[start] = id;
-            queue.push_back(start as u32);
-            let mut next = first;
-            while next < queue.len() {
-                let cell = queue[next] as usize;
-                next += 1;
-                for n in neighbours(cell, w, h).into_iter().flatten() {
-                    if grid[n] == NO_SEED && core[n] > core_logit && face[n] > face_logit {
-                        grid[n] = id;
-                        queue.push_back(n as u32);
-                    }
-                }
-            }
-            if (queue.len() - first) < self.config.min_core_cells as usize {
-                for cell in queue.drain(first..) {
-                    grid[cell as usize] = NO_SEED;
-                }
-            } else {
-                tallies.push(Tally::default());
-            }
-        }
-
-        // 2. Grow all seeds at once over face cells: each face cell joins the
-        //    seed that reaches it first, i.e. the nearest along the face.
-        while let Some(cell) = queue.pop_front() {
-            let cell = cell as usize;
-            let id = grid[cell];
-            let t = &mut tallies[id as usize];
-            t.cells += 1;
-            t.prob_sum += sigmoid(face[cell]);
-            for n in neighbours(cell, w, h).into_iter().flatten() {
-                if grid[n] == NO_SEED && face[n] > face_logit {
-                    grid[n] = id;
-                    queue.push_back(n as u32);
-                }
-            }
-        }
-
-        // 3. Keep confident instances, renumbered 1..n.
-        let mut kept = 0u16;
-        for t in tallies.iter_mut().skip(1) {
-            if t.prob_sum / t.cells as f32 >= self.config.min_score {
-                kept += 1;
-                t.keep_as = kept;
-            }
-        }
-        for g in grid.iter_mut() {
-            *g = tallies[*g as usize].keep_as;
-        }
+        label_grid(
+            logits,
+            (self.out_w, self.out_h),
+            &self.config,
+            &mut self.grid,
+            &mut self.queue,
+            &mut self.tallies,
+        );
     }
 
     /// Maps grid labels to image pixels (nearest cell) and measures each
@@ -511,6 +446,88 @@ impl Segmenter {
     }
 }
 
+/// Seeds from connected cores, growth over face cells, per-instance score;
+/// leaves kept instance ids (1..n) in `grid` and their tallies in `tallies`
+/// (index = old id, `keep_as` = new id).
+fn label_grid(
+    logits: &[f32],
+    (w, h): (usize, usize),
+    config: &SegmentConfig,
+    grid: &mut [u16],
+    queue: &mut VecDeque<u32>,
+    tallies: &mut Vec<Tally>,
+) {
+    let cells = w * h;
+    let face = &logits[FACE * cells..][..cells];
+    let core = &logits[CORE * cells..][..cells];
+    let face_logit = logit(config.face_threshold);
+    let core_logit = logit(config.core_threshold);
+    grid.fill(NO_SEED);
+    queue.clear();
+    tallies.clear();
+    // tallies[0] stands for the background so that ids index directly.
+    tallies.push(Tally::default());
+
+    // 1. Connected cores (4-neighbour) become seeds; the cells of each
+    //    component sit contiguously in `queue`, so a too-small one is
+    //    undone in place.
+    for start in 0..cells {
+        if grid[start] != NO_SEED || core[start] <= core_logit || face[start] <= face_logit {
+            continue;
+        }
+        let id = tallies.len() as u16;
+        let first = queue.len();
+        grid[start] = id;
+        queue.push_back(start as u32);
+        let mut next = first;
+        while next < queue.len() {
+            let cell = queue[next] as usize;
+            next += 1;
+            for n in neighbours(cell, w, h).into_iter().flatten() {
+                if grid[n] == NO_SEED && core[n] > core_logit && face[n] > face_logit {
+                    grid[n] = id;
+                    queue.push_back(n as u32);
+                }
+            }
+        }
+        if (queue.len() - first) < config.min_core_cells as usize {
+            for cell in queue.drain(first..) {
+                grid[cell as usize] = NO_SEED;
+            }
+        } else {
+            tallies.push(Tally::default());
+        }
+    }
+
+    // 2. Grow all seeds at once over face cells: each face cell joins the
+    //    seed that reaches it first, i.e. the nearest along the face.
+    while let Some(cell) = queue.pop_front() {
+        let cell = cell as usize;
+        let id = grid[cell];
+        let t = &mut tallies[id as usize];
+        t.cells += 1;
+        t.prob_sum += sigmoid(face[cell]);
+        for n in neighbours(cell, w, h).into_iter().flatten() {
+            if grid[n] == NO_SEED && face[n] > face_logit {
+                grid[n] = id;
+                queue.push_back(n as u32);
+            }
+        }
+    }
+
+    // 3. Keep confident instances, renumbered 1..n.
+    let mut kept = 0u16;
+    for t in tallies.iter_mut().skip(1) {
+        if t.prob_sum / t.cells as f32 >= config.min_score {
+            kept += 1;
+            t.keep_as = kept;
+        }
+    }
+    for g in grid.iter_mut() {
+        *g = tallies[*g as usize].keep_as;
+    }
+}
+
 /// Source taps for scaling `len` pixels starting at `start` to `out` samples,
 /// with pixel centres aligned as cv2.resize INTER_LINEAR does.
 fn bilinear_taps(start: u32, len: u32, out: usize) -> Vec<(u32, u32, f32)> {
@@ -573,6 +590,62 @@ mod tests {
     #[test]
     fn nearest_cells_cover_the_grid_evenly() {
         assert_eq!(nearest_cells(6, 3), vec![0, 0, 1, 1, 2, 2]);
+    }
+
+    /// Logits for a w x h grid: face where `face(x, y)`, core where `core`.
+    fn logits(
+        (w, h): (usize, usize),
+        face: impl Fn(usize, usize) -> bool,
+        core: impl Fn(usize, usize) -> bool,
+    ) -> Vec<f32> {
+        let plane = |f: &dyn Fn(usize, usize) -> bool| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| if f(i % w, i / w) { 4.0 } else { -4.0 })
+                .collect()
+        };
+        [plane(&face), plane(&core)].concat()
+    }
+
+    fn run_grid(logits: &[f32], size: (usize, usize)) -> (Vec<u16>, Vec<Tally>) {
+        let mut grid = vec![0; size.0 * size.1];
+        let (mut queue, mut tallies) = (VecDeque::new(), Vec::new());
+        let config = SegmentConfig::default();
+        label_grid(logits, size, &config, &mut grid, &mut queue, &mut tallies);
+        (grid, tallies)
+    }
+
+    #[test]
+    fn touching_faces_with_separate_cores_are_two_instances() {
+        // Two 6x6 faces side by side with no gap; cores 2x2 in each centre.
+        let size = (14, 8);
+        let l = logits(
+            size,
+            |x, y| (1..13).contains(&x) && (1..7).contains(&y),
+            |x, y| (x == 3 || x == 4 || x == 9 || x == 10) && (y == 3 || y == 4),
+        );
+        let (grid, tallies) = run_grid(&l, size);
+        let at = |x: usize, y: usize| grid[y * size.0 + x];
+        assert_eq!(at(1, 1), 1);
+        assert_eq!(at(6, 6), 1);
+        assert_eq!(at(7, 1), 2);
+        assert_eq!(at(12, 6), 2);
+        assert_eq!(at(0, 0), 0);
+        // Each instance got exactly its 36 face cells.
+        assert_eq!(tallies[1].cells, 36);
+        assert_eq!(tallies[2].cells, 36);
+    }
+
+    #[test]
+    fn faces_without_a_core_and_lone_core_cells_are_dropped() {
+        let size = (10, 10);
+        // A face with no core at all, and one whose core is a single cell.
+        let l = logits(
+            size,
+            |x, y| (x < 3 && y < 3) || (x > 5 && y > 5),
+            |x, y| x == 8 && y == 8,
+        );
+        let (grid, _) = run_grid(&l, size);
+        assert!(grid.iter().all(|&g| g == 0));
     }
 
     #[test]

@@ -36,7 +36,10 @@ pub enum DatasetError {
     #[error(transparent)]
     Output(#[from] OutputError),
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
 }
 
 #[derive(Serialize)]
@@ -97,38 +100,71 @@ pub struct DatasetSummary {
 }
 
 /// Write `count` images starting from `rig` (jittered per image) into `out`.
-pub fn write_dataset(out: &Path, count: usize, seed: u64, rig: &StereoRig) -> Result<DatasetSummary, DatasetError> {
+pub fn write_dataset(
+    out: &Path,
+    count: usize,
+    seed: u64,
+    rig: &StereoRig,
+) -> Result<DatasetSummary, DatasetError> {
     for sub in ["images", "top_faces", "instances"] {
         let dir = out.join(sub);
-        std::fs::create_dir_all(&dir)
-            .map_err(|source| DatasetError::Io { path: dir.display().to_string(), source })?;
+        std::fs::create_dir_all(&dir).map_err(|source| DatasetError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
     }
     let (w, h) = (rig.left.width, rig.left.height);
     let mut renderer = Renderer::new(rig.clone(), RenderConfig::default());
     let mut truth = Truth::new(w as usize, h as usize);
     let mut image = vec![0u8; w as usize * h as usize];
     let mut coco = Coco {
-        info: CocoInfo { description: "pickcell twin: top faces of cubes, left camera".into(), seed },
+        info: CocoInfo {
+            description: "pickcell twin: top faces of cubes, left camera".into(),
+            seed,
+        },
         images: Vec::new(),
         annotations: Vec::new(),
         categories: vec![
-            CocoCategory { id: 1, name: "5mm", supercategory: "cube" },
-            CocoCategory { id: 2, name: "10mm", supercategory: "cube" },
+            CocoCategory {
+                id: 1,
+                name: "5mm",
+                supercategory: "cube",
+            },
+            CocoCategory {
+                id: 2,
+                name: "10mm",
+                supercategory: "cube",
+            },
         ],
     };
     for i in 0..count {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15).wrapping_add(i as u64));
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            seed.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                .wrapping_add(i as u64),
+        );
         let world = random_world(&mut rng);
         renderer.set_config(random_config(&mut rng));
         renderer.set_cell_from_left(jitter(&mut rng, rig, &world));
-        renderer.render(Eye::Left, &world, None, rng.random(), &mut image, Some(&mut truth));
+        renderer.render(
+            Eye::Left,
+            &world,
+            None,
+            rng.random(),
+            &mut image,
+            Some(&mut truth),
+        );
 
         let id = i as u64 + 1;
         let name = format!("{i:06}.png");
         save_gray8(&out.join("images").join(&name), w, h, &image)?;
         save_gray16(&out.join("top_faces").join(&name), w, h, &truth.top_face)?;
         save_gray16(&out.join("instances").join(&name), w, h, &truth.instance)?;
-        coco.images.push(CocoImage { id, file_name: format!("images/{name}"), width: w, height: h });
+        coco.images.push(CocoImage {
+            id,
+            file_name: format!("images/{name}"),
+            width: w,
+            height: h,
+        });
         for cube in &world.cubes {
             let cube_id = u16::try_from(cube.id).unwrap_or(u16::MAX);
             let Some((rle, area, bbox)) = encode_mask(&truth.top_face, w, h, cube_id) else {
@@ -154,8 +190,14 @@ pub fn write_dataset(out: &Path, count: usize, seed: u64, rig: &StereoRig) -> Re
     }
     let path = out.join("annotations.json");
     let json = serde_json::to_string(&coco).expect("COCO always serialises");
-    std::fs::write(&path, json).map_err(|source| DatasetError::Io { path: path.display().to_string(), source })?;
-    Ok(DatasetSummary { images: coco.images.len(), annotations: coco.annotations.len() })
+    std::fs::write(&path, json).map_err(|source| DatasetError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok(DatasetSummary {
+        images: coco.images.len(),
+        annotations: coco.annotations.len(),
+    })
 }
 
 /// COCO uncompressed RLE, area and bounding box of the pixels equal to `id`.
@@ -182,8 +224,20 @@ fn encode_mask(mask: &[u16], w: u32, h: u32, id: u16) -> Option<(Rle, u32, [u32;
     }
     counts.push(run);
     (area > 0).then(|| {
-        let bbox = [x0 as u32, y0 as u32, (x1 - x0 + 1) as u32, (y1 - y0 + 1) as u32];
-        (Rle { counts, size: [h as u32, w as u32] }, area, bbox)
+        let bbox = [
+            x0 as u32,
+            y0 as u32,
+            (x1 - x0 + 1) as u32,
+            (y1 - y0 + 1) as u32,
+        ];
+        (
+            Rle {
+                counts,
+                size: [h as u32, w as u32],
+            },
+            area,
+            bbox,
+        )
     })
 }
 
@@ -191,11 +245,21 @@ fn encode_mask(mask: &[u16], w: u32, h: u32, id: u16) -> Option<(Rle, u32, [u32;
 fn random_world(rng: &mut ChaCha8Rng) -> World {
     let five = rng.random_bool(0.5);
     let bin = Bin {
-        size_mm: [rng.random_range(100.0..130.0), rng.random_range(85.0..110.0)],
+        size_mm: [
+            rng.random_range(100.0..130.0),
+            rng.random_range(85.0..110.0),
+        ],
         wall_mm: rng.random_range(12.0..30.0),
-        centre_mm: [200.0 + rng.random_range(-8.0..8.0), 50.0 + rng.random_range(-8.0..8.0)],
+        centre_mm: [
+            200.0 + rng.random_range(-8.0..8.0),
+            50.0 + rng.random_range(-8.0..8.0),
+        ],
     };
-    let mut count = if five { rng.random_range(3..14) } else { rng.random_range(3..15) };
+    let mut count = if five {
+        rng.random_range(3..14)
+    } else {
+        rng.random_range(3..15)
+    };
     let cubes = loop {
         let spec = GenerateSpec {
             count,
@@ -203,7 +267,11 @@ fn random_world(rng: &mut ChaCha8Rng) -> World {
             layers: rng.random_range(1..=3u32).min(count),
             seed: rng.random(),
             colour: None,
-            size_error: if five { rng.random_range(0.0..0.04) } else { rng.random_range(0.0..0.01) },
+            size_error: if five {
+                rng.random_range(0.0..0.04)
+            } else {
+                rng.random_range(0.0..0.01)
+            },
         };
         match generate(&spec, &bin, &[]) {
             Ok(cubes) => break cubes,
@@ -215,8 +283,16 @@ fn random_world(rng: &mut ChaCha8Rng) -> World {
     let cubes = cubes
         .into_iter()
         .map(|mut cube| {
-            cube.colour = if rng.random_bool(0.7) { vary(rng, base) } else { random_colour(rng) };
-            for (defect, p) in [(Defect::BlackLine, 0.12), (Defect::Dent, 0.12), (Defect::ChippedCorner, 0.08)] {
+            cube.colour = if rng.random_bool(0.7) {
+                vary(rng, base)
+            } else {
+                random_colour(rng)
+            };
+            for (defect, p) in [
+                (Defect::BlackLine, 0.12),
+                (Defect::Dent, 0.12),
+                (Defect::ChippedCorner, 0.08),
+            ] {
                 if rng.random_bool(p) {
                     cube.defects.push(defect);
                 }
@@ -224,7 +300,12 @@ fn random_world(rng: &mut ChaCha8Rng) -> World {
             cube
         })
         .collect();
-    World { stage_z_mm: -60.0, bin, tray: Tray::default(), cubes }
+    World {
+        stage_z_mm: -60.0,
+        bin,
+        tray: Tray::default(),
+        cubes,
+    }
 }
 
 fn random_colour(rng: &mut ChaCha8Rng) -> [u8; 3] {
@@ -281,7 +362,7 @@ mod tests {
         // 3 x 2 image, id 7 at (1, 0) and (1, 1) and (2, 1).
         let mask = [0, 7, 0, 0, 7, 7];
         let (rle, area, bbox) = encode_mask(&mask, 3, 2, 7).unwrap();
-        assert_eq!(rle.counts, vec![2, 3, 1]);
+        assert_eq!(rle.counts, vec![2, 2, 1, 1]);
         assert_eq!(rle.size, [2, 3]);
         assert_eq!((area, bbox), (3, [1, 0, 2, 2]));
         assert!(encode_mask(&mask, 3, 2, 9).is_none());
@@ -295,9 +376,15 @@ mod tests {
         assert_eq!(summary.images, 2);
         assert!(summary.annotations >= 2, "{summary:?}");
         let coco: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("annotations.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(dir.join("annotations.json")).unwrap())
+                .unwrap();
         let ann = &coco["annotations"][0];
-        let counts: u64 = ann["segmentation"]["counts"].as_array().unwrap().iter().map(|c| c.as_u64().unwrap()).sum();
+        let counts: u64 = ann["segmentation"]["counts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .sum();
         assert_eq!(counts, 1280 * 1024);
         assert!(dir.join("top_faces/000001.png").exists());
         std::fs::remove_dir_all(&dir).unwrap();

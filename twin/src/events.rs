@@ -15,9 +15,15 @@ use crate::world::{Place, World};
 #[derive(Debug, thiserror::Error)]
 pub enum EventLogError {
     #[error("cannot create event log {path}: {source}")]
-    Create { path: PathBuf, source: std::io::Error },
+    Create {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot write event log {path}: {source}")]
-    Write { path: PathBuf, source: std::io::Error },
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Where events go; with no file they are dropped.
@@ -31,8 +37,13 @@ impl EventLog {
     }
 
     pub fn create(path: &Path) -> Result<EventLog, EventLogError> {
-        let file = File::create(path).map_err(|source| EventLogError::Create { path: path.to_owned(), source })?;
-        Ok(EventLog { out: Some((path.to_owned(), BufWriter::new(file))) })
+        let file = File::create(path).map_err(|source| EventLogError::Create {
+            path: path.to_owned(),
+            source,
+        })?;
+        Ok(EventLog {
+            out: Some((path.to_owned(), BufWriter::new(file))),
+        })
     }
 
     /// Writes one event (any value that serialises to a JSON object with
@@ -45,13 +56,18 @@ impl EventLog {
         let mut line = match serde_json::to_value(event) {
             Ok(Value::Object(map)) => map,
             Ok(other) => [("value".to_owned(), other)].into_iter().collect(),
-            Err(err) => [("unserialisable".to_owned(), Value::String(err.to_string()))].into_iter().collect(),
+            Err(err) => [("unserialisable".to_owned(), Value::String(err.to_string()))]
+                .into_iter()
+                .collect(),
         };
         line.insert("t".to_owned(), json!(round_us(t)));
         let text = Value::Object(line).to_string();
         writeln!(out, "{text}")
             .and_then(|()| out.flush())
-            .map_err(|source| EventLogError::Write { path: path.clone(), source })
+            .map_err(|source| EventLogError::Write {
+                path: path.clone(),
+                source,
+            })
     }
 }
 
@@ -61,7 +77,11 @@ fn round_us(t: f64) -> f64 {
 
 /// Bytes as the protocol notes write them: `AA AA 02 0A 00 F6`.
 pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02X}")).collect::<Vec<_>>().join(" ")
+    bytes
+        .iter()
+        .map(|b| format!("{b:02X}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The twin's own events (the arm's are [`crate::arm::ArmEvent`]).
@@ -69,15 +89,31 @@ pub fn hex(bytes: &[u8]) -> String {
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum LinkEvent {
     /// The pty is up at `path`.
-    Listening { path: String, speed: f64 },
-    FrameIn { bytes: String },
+    Listening {
+        path: String,
+        speed: f64,
+    },
+    FrameIn {
+        bytes: String,
+    },
     /// A request frame that gets no reply, and why (bad checksum, unknown
     /// ID or ctrl, bad params, or the arm was told to be silent).
-    Ignored { bytes: String, reason: String },
+    Ignored {
+        bytes: String,
+        reason: String,
+    },
     /// Bytes between frames (a firmware probe, line noise).
-    Skipped { len: usize, reason: String },
-    FrameOut { bytes: String },
-    Fault { fault: String, detail: String },
+    Skipped {
+        len: usize,
+        reason: String,
+    },
+    FrameOut {
+        bytes: String,
+    },
+    Fault {
+        fault: String,
+        detail: String,
+    },
     Stopped,
 }
 
@@ -107,7 +143,13 @@ mod tests {
     fn lines_are_json_with_time_and_event() {
         let dir = std::env::temp_dir().join(format!("pickcell-events-{}", std::process::id()));
         let mut log = EventLog::create(&dir).unwrap();
-        log.write(1.25, &LinkEvent::FrameIn { bytes: hex(&[0xAA, 0xAA, 0x02, 0x0A, 0x00, 0xF6]) }).unwrap();
+        log.write(
+            1.25,
+            &LinkEvent::FrameIn {
+                bytes: hex(&[0xAA, 0xAA, 0x02, 0x0A, 0x00, 0xF6]),
+            },
+        )
+        .unwrap();
         drop(log);
         let text = std::fs::read_to_string(&dir).unwrap();
         std::fs::remove_file(&dir).unwrap();

@@ -48,13 +48,26 @@ use serde::Deserialize;
 #[derive(Debug, thiserror::Error)]
 pub enum FaultsError {
     #[error("cannot read fault file {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("fault file {path}: {source}")]
-    Parse { path: String, source: Box<toml::de::Error> },
+    Parse {
+        path: String,
+        source: Box<toml::de::Error>,
+    },
     #[error("fault spec `{spec}`: {source}")]
-    Spec { spec: String, source: Box<toml::de::Error> },
+    Spec {
+        spec: String,
+        source: Box<toml::de::Error>,
+    },
     #[error("{origin}: fault {kind}: {problem}")]
-    Invalid { origin: String, kind: String, problem: String },
+    Invalid {
+        origin: String,
+        kind: String,
+        problem: String,
+    },
 }
 
 /// When a reply fault strikes: on the `nth` reply (1-based), or on each
@@ -107,9 +120,13 @@ pub enum Fault {
 impl Fault {
     fn trigger(&self) -> Option<Trigger> {
         match *self {
-            Fault::DropReply { nth, probability, .. }
+            Fault::DropReply {
+                nth, probability, ..
+            }
             | Fault::CorruptReply { nth, probability }
-            | Fault::DelayReply { nth, probability, .. } => Some(Trigger { nth, probability }),
+            | Fault::DelayReply {
+                nth, probability, ..
+            } => Some(Trigger { nth, probability }),
             _ => None,
         }
     }
@@ -143,11 +160,15 @@ impl Fault {
             _ if self.trigger().is_some_and(|t| !t.is_valid()) => {
                 Some("give either nth (at least 1) or probability (within 0..=1)")
             }
-            Fault::DelayReply { delay_s, .. } if !(delay_s >= 0.0) => Some("delay_s must be >= 0"),
-            Fault::PowerCycle { off_s, .. } if !(off_s >= 0.0) => Some("off_s must be >= 0"),
-            Fault::Silence { for_s: Some(f), .. } if !(f >= 0.0) => Some("for_s must be >= 0"),
-            Fault::StallJoint { joint, .. } if !(1..=4).contains(&joint) => Some("joint must be 1..4"),
-            _ if self.at_s().is_some_and(|t| !(t >= 0.0)) => Some("at_s must be >= 0"),
+            Fault::DelayReply { delay_s, .. } if !non_negative(delay_s) => {
+                Some("delay_s must be >= 0")
+            }
+            Fault::PowerCycle { off_s, .. } if !non_negative(off_s) => Some("off_s must be >= 0"),
+            Fault::Silence { for_s: Some(f), .. } if !non_negative(f) => Some("for_s must be >= 0"),
+            Fault::StallJoint { joint, .. } if !(1..=4).contains(&joint) => {
+                Some("joint must be 1..4")
+            }
+            _ if self.at_s().is_some_and(|t| !non_negative(t)) => Some("at_s must be >= 0"),
             _ => None,
         };
         match problem {
@@ -159,6 +180,11 @@ impl Fault {
             None => Ok(()),
         }
     }
+}
+
+/// Also false for NaN.
+fn non_negative(x: f64) -> bool {
+    x >= 0.0
 }
 
 impl Trigger {
@@ -185,10 +211,14 @@ struct FaultFile {
 pub enum ReplyAction {
     Send,
     /// Send all but the last `n` bytes (all of them: nothing).
-    Drop { bytes: usize },
+    Drop {
+        bytes: usize,
+    },
     /// Flip the checksum, so that a client sees a bad frame.
     Corrupt,
-    Delay { s: f64 },
+    Delay {
+        s: f64,
+    },
 }
 
 /// A timed fault that has come due.
@@ -218,14 +248,24 @@ impl Default for Faults {
 impl Faults {
     fn new(faults: Vec<Fault>, seed: u64) -> Faults {
         let (timed, reply) = faults.into_iter().partition(|f| f.at_s().is_some());
-        Faults { reply, timed, replies: 0, rng: StdRng::seed_from_u64(seed) }
+        Faults {
+            reply,
+            timed,
+            replies: 0,
+            rng: StdRng::seed_from_u64(seed),
+        }
     }
 
     pub fn from_file(path: &Path) -> Result<Faults, FaultsError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| FaultsError::Read { path: origin.clone(), source })?;
-        let file: FaultFile =
-            toml::from_str(&text).map_err(|source| FaultsError::Parse { path: origin.clone(), source: Box::new(source) })?;
+        let text = std::fs::read_to_string(path).map_err(|source| FaultsError::Read {
+            path: origin.clone(),
+            source,
+        })?;
+        let file: FaultFile = toml::from_str(&text).map_err(|source| FaultsError::Parse {
+            path: origin.clone(),
+            source: Box::new(source),
+        })?;
         for fault in &file.fault {
             fault.check(&origin)?;
         }
@@ -239,8 +279,12 @@ impl Faults {
         struct One {
             fault: Fault,
         }
-        let one: One = toml::from_str(&format!("fault = {{ {spec} }}"))
-            .map_err(|source| FaultsError::Spec { spec: spec.to_owned(), source: Box::new(source) })?;
+        let one: One = toml::from_str(&format!("fault = {{ {spec} }}")).map_err(|source| {
+            FaultsError::Spec {
+                spec: spec.to_owned(),
+                source: Box::new(source),
+            }
+        })?;
         one.fault.check(&format!("fault spec `{spec}`"))?;
         Ok(one.fault)
     }
@@ -259,18 +303,26 @@ impl Faults {
         self.replies += 1;
         for fault in &self.reply {
             let action = match *fault {
-                Fault::DropReply { bytes, .. } => ReplyAction::Drop { bytes: bytes.unwrap_or(usize::MAX) },
+                Fault::DropReply { bytes, .. } => ReplyAction::Drop {
+                    bytes: bytes.unwrap_or(usize::MAX),
+                },
                 Fault::CorruptReply { .. } => ReplyAction::Corrupt,
                 Fault::DelayReply { delay_s, .. } => ReplyAction::Delay { s: delay_s },
                 _ => continue,
             };
             let strikes = match fault.trigger() {
                 Some(Trigger { nth: Some(nth), .. }) => nth == self.replies,
-                Some(Trigger { probability: Some(p), .. }) => self.rng.random_bool(p),
+                Some(Trigger {
+                    probability: Some(p),
+                    ..
+                }) => self.rng.random_bool(p),
                 _ => false,
             };
             if strikes {
-                return (action, Some(format!("{} on reply {}", fault.name(), self.replies)));
+                return (
+                    action,
+                    Some(format!("{} on reply {}", fault.name(), self.replies)),
+                );
             }
         }
         (ReplyAction::Send, None)
@@ -288,12 +340,16 @@ impl Faults {
                 return true;
             }
             let d = match *fault {
-                Fault::Silence { for_s, .. } => Due::Silence { until: for_s.map_or(f64::INFINITY, |f| at + f) },
+                Fault::Silence { for_s, .. } => Due::Silence {
+                    until: for_s.map_or(f64::INFINITY, |f| at + f),
+                },
                 Fault::PowerCycle { off_s, .. } => Due::PowerCycle { off_s },
                 Fault::Alarm { code, .. } => Due::Alarm { code },
                 Fault::LoseWorkpiece { .. } if !holding => return true,
                 Fault::LoseWorkpiece { .. } => Due::LoseWorkpiece,
-                Fault::StallJoint { joint, .. } => Due::StallJoint { joint: usize::from(joint - 1) },
+                Fault::StallJoint { joint, .. } => Due::StallJoint {
+                    joint: usize::from(joint - 1),
+                },
                 _ => return false,
             };
             due.push((d, format!("{fault:?}")));
@@ -314,7 +370,12 @@ mod tests {
         let actions: Vec<ReplyAction> = (0..4).map(|_| f.on_reply().0).collect();
         assert_eq!(
             actions,
-            [ReplyAction::Send, ReplyAction::Drop { bytes: usize::MAX }, ReplyAction::Send, ReplyAction::Send]
+            [
+                ReplyAction::Send,
+                ReplyAction::Drop { bytes: usize::MAX },
+                ReplyAction::Send,
+                ReplyAction::Send
+            ]
         );
     }
 
@@ -323,7 +384,10 @@ mod tests {
         let mut f = Faults::default();
         f.add(Faults::parse_spec(r#"kind = "corrupt_reply", probability = 0.0"#).unwrap());
         assert!((0..100).all(|_| f.on_reply().0 == ReplyAction::Send));
-        f.add(Faults::parse_spec(r#"kind = "delay_reply", probability = 1.0, delay_s = 0.5"#).unwrap());
+        f.add(
+            Faults::parse_spec(r#"kind = "delay_reply", probability = 1.0, delay_s = 0.5"#)
+                .unwrap(),
+        );
         assert!((0..100).all(|_| f.on_reply().0 == ReplyAction::Delay { s: 0.5 }));
     }
 
@@ -353,7 +417,8 @@ mod tests {
 
     #[test]
     fn a_fault_file_loads() {
-        let path = std::env::temp_dir().join(format!("pickcell-faults-{}.toml", std::process::id()));
+        let path =
+            std::env::temp_dir().join(format!("pickcell-faults-{}.toml", std::process::id()));
         std::fs::write(
             &path,
             "seed = 3\n[[fault]]\nkind = \"power_cycle\"\nat_s = 2.0\noff_s = 0.5\n[[fault]]\nkind = \"drop_reply\"\nprobability = 0.5\nbytes = 2\n",

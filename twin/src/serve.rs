@@ -33,7 +33,10 @@ pub enum ServeError {
     #[error("cannot create a pseudo-terminal: {0}")]
     Pty(std::io::Error),
     #[error("cannot link {link} to the pty: {source}")]
-    Link { link: PathBuf, source: std::io::Error },
+    Link {
+        link: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{link} exists and is not a symlink; not replacing it")]
     NotASymlink { link: PathBuf },
     #[error("pty I/O: {0}")]
@@ -75,12 +78,18 @@ struct Pty {
 impl Pty {
     fn open(link: &Path) -> Result<Pty, ServeError> {
         let pty = |e: rustix::io::Errno| ServeError::Pty(e.into());
-        let master = rustix::pty::openpt(OpenptFlags::RDWR | OpenptFlags::NOCTTY | OpenptFlags::CLOEXEC).map_err(pty)?;
+        let master =
+            rustix::pty::openpt(OpenptFlags::RDWR | OpenptFlags::NOCTTY | OpenptFlags::CLOEXEC)
+                .map_err(pty)?;
         rustix::pty::grantpt(&master).map_err(pty)?;
         rustix::pty::unlockpt(&master).map_err(pty)?;
         let slave_path = rustix::pty::ptsname(&master, Vec::new()).map_err(pty)?;
-        let slave = rustix::fs::open(slave_path.as_c_str(), OFlags::RDWR | OFlags::NOCTTY | OFlags::CLOEXEC, Mode::empty())
-            .map_err(pty)?;
+        let slave = rustix::fs::open(
+            slave_path.as_c_str(),
+            OFlags::RDWR | OFlags::NOCTTY | OFlags::CLOEXEC,
+            Mode::empty(),
+        )
+        .map_err(pty)?;
         // Raw: no echo, no line editing, no CR/LF translation; 8N1.
         let mut termios = rustix::termios::tcgetattr(&slave).map_err(pty)?;
         termios.make_raw();
@@ -89,21 +98,39 @@ impl Pty {
         rustix::fs::fcntl_setfl(&master, flags | OFlags::NONBLOCK).map_err(pty)?;
         match std::fs::symlink_metadata(link) {
             Ok(meta) if meta.file_type().is_symlink() => {
-                std::fs::remove_file(link).map_err(|source| ServeError::Link { link: link.to_owned(), source })?
+                std::fs::remove_file(link).map_err(|source| ServeError::Link {
+                    link: link.to_owned(),
+                    source,
+                })?
             }
-            Ok(_) => return Err(ServeError::NotASymlink { link: link.to_owned() }),
+            Ok(_) => {
+                return Err(ServeError::NotASymlink {
+                    link: link.to_owned(),
+                })
+            }
             Err(_) => {}
         }
         let target = PathBuf::from(slave_path.to_string_lossy().into_owned());
-        std::os::unix::fs::symlink(&target, link).map_err(|source| ServeError::Link { link: link.to_owned(), source })?;
-        Ok(Pty { master, _slave: slave, slave_path, link: link.to_owned() })
+        std::os::unix::fs::symlink(&target, link).map_err(|source| ServeError::Link {
+            link: link.to_owned(),
+            source,
+        })?;
+        Ok(Pty {
+            master,
+            _slave: slave,
+            slave_path,
+            link: link.to_owned(),
+        })
     }
 
     /// Waits up to `timeout` for input and reads what there is.
     fn read(&self, buf: &mut [u8], timeout: Duration) -> Result<usize, ServeError> {
         use rustix::event::{PollFd, PollFlags, Timespec};
         let mut fds = [PollFd::new(&self.master, PollFlags::IN)];
-        let ts = Timespec { tv_sec: 0, tv_nsec: timeout.as_nanos() as _ };
+        let ts = Timespec {
+            tv_sec: 0,
+            tv_nsec: timeout.as_nanos() as _,
+        };
         match rustix::event::poll(&mut fds, Some(&ts)) {
             Ok(0) | Err(rustix::io::Errno::INTR) => return Ok(0),
             Ok(_) => {}
@@ -111,7 +138,9 @@ impl Pty {
         }
         match rustix::io::read(&self.master, buf) {
             Ok(n) => Ok(n),
-            Err(rustix::io::Errno::AGAIN | rustix::io::Errno::INTR | rustix::io::Errno::IO) => Ok(0),
+            Err(rustix::io::Errno::AGAIN | rustix::io::Errno::INTR | rustix::io::Errno::IO) => {
+                Ok(0)
+            }
             Err(e) => Err(ServeError::Io(e.into())),
         }
     }
@@ -134,7 +163,9 @@ impl Pty {
 impl Drop for Pty {
     fn drop(&mut self) {
         // Remove the link only if it is still ours.
-        if std::fs::read_link(&self.link).is_ok_and(|t| t.as_os_str().as_encoded_bytes() == self.slave_path.as_bytes()) {
+        if std::fs::read_link(&self.link)
+            .is_ok_and(|t| t.as_os_str().as_encoded_bytes() == self.slave_path.as_bytes())
+        {
             let _ = std::fs::remove_file(&self.link);
         }
     }
@@ -167,7 +198,12 @@ impl Server {
         let arm = Arm::new(options.arm);
         let tool = {
             let w = lock(&world);
-            ToolState { kind: arm.tool_kind(), frame: arm.tool_frame(&w), active: false, holding: None }
+            ToolState {
+                kind: arm.tool_kind(),
+                frame: arm.tool_frame(&w),
+                active: false,
+                holding: None,
+            }
         };
         let mut server = Server {
             link: options.link,
@@ -185,7 +221,10 @@ impl Server {
             back_at: 0.0,
             delayed: Vec::new(),
         };
-        let listening = LinkEvent::Listening { path: server.link.display().to_string(), speed: server.speed };
+        let listening = LinkEvent::Listening {
+            path: server.link.display().to_string(),
+            speed: server.speed,
+        };
         server.log.write(0.0, &listening)?;
         Ok(server)
     }
@@ -217,7 +256,10 @@ impl Server {
             self.inject_due(now)?;
             if self.pty.is_none() && now >= self.back_at {
                 self.pty = Some(Pty::open(&self.link)?);
-                let fault = LinkEvent::Fault { fault: "power_cycle".into(), detail: "pty back".into() };
+                let fault = LinkEvent::Fault {
+                    fault: "power_cycle".into(),
+                    detail: "pty back".into(),
+                };
                 self.log.write(now, &fault)?;
             }
             let n = match &self.pty {
@@ -246,12 +288,24 @@ impl Server {
         for event in events {
             match event {
                 Event::Skipped(skip) => {
-                    self.log.write(now, &LinkEvent::Skipped { len: skip.len, reason: skip.to_string() })?;
+                    self.log.write(
+                        now,
+                        &LinkEvent::Skipped {
+                            len: skip.len,
+                            reason: skip.to_string(),
+                        },
+                    )?;
                 }
                 Event::Frame { frame, .. } => {
                     let bytes = hex(frame.as_bytes());
                     if now < self.silent_until {
-                        self.log.write(now, &LinkEvent::Ignored { bytes, reason: "silenced by a fault".into() })?;
+                        self.log.write(
+                            now,
+                            &LinkEvent::Ignored {
+                                bytes,
+                                reason: "silenced by a fault".into(),
+                            },
+                        )?;
                         continue;
                     }
                     match Request::parse(&frame) {
@@ -259,7 +313,13 @@ impl Server {
                             self.log.write(now, &LinkEvent::FrameIn { bytes })?;
                             self.answer(&request, now)?;
                         }
-                        Err(err) => self.log.write(now, &LinkEvent::Ignored { bytes, reason: err.to_string() })?,
+                        Err(err) => self.log.write(
+                            now,
+                            &LinkEvent::Ignored {
+                                bytes,
+                                reason: err.to_string(),
+                            },
+                        )?,
                     }
                 }
             }
@@ -281,7 +341,13 @@ impl Server {
         let mut bytes = frame.to_vec();
         let (action, injected) = self.faults.on_reply();
         if let Some(detail) = injected {
-            self.log.write(now, &LinkEvent::Fault { fault: "reply".into(), detail })?;
+            self.log.write(
+                now,
+                &LinkEvent::Fault {
+                    fault: "reply".into(),
+                    detail,
+                },
+            )?;
         }
         match action {
             ReplyAction::Send => {}
@@ -305,13 +371,16 @@ impl Server {
         }
         if let Some(pty) = &self.pty {
             pty.write(bytes)?;
-            self.log.write(now, &LinkEvent::FrameOut { bytes: hex(bytes) })?;
+            self.log
+                .write(now, &LinkEvent::FrameOut { bytes: hex(bytes) })?;
         }
         Ok(())
     }
 
     fn send_delayed(&mut self, now: f64) -> Result<(), ServeError> {
-        let (due, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.delayed).into_iter().partition(|(t, _)| *t <= now);
+        let (due, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.delayed)
+            .into_iter()
+            .partition(|(t, _)| *t <= now);
         self.delayed = later;
         for (_, bytes) in due {
             self.send(&bytes, now)?;
@@ -375,7 +444,13 @@ impl Server {
                     "stall_joint"
                 }
             };
-            self.log.write(now, &LinkEvent::Fault { fault: name.into(), detail })?;
+            self.log.write(
+                now,
+                &LinkEvent::Fault {
+                    fault: name.into(),
+                    detail,
+                },
+            )?;
             self.after_arm()?;
         }
         Ok(())

@@ -329,9 +329,12 @@ fn motion_past_its_deadline_is_a_fault_and_keeps_the_workpiece() {
     });
     // The arm never gets there: deadline 1 s × 2 + 2 s.
     let mut t = 100;
-    while !s.core.is_faulted() {
+    loop {
         t += 100;
         s.at(t);
+        if s.core.is_faulted() {
+            break;
+        }
         if let Some(frame) = s.core.poll_transmit() {
             let request = Request::parse(&Frame::new_checked(&frame[..]).unwrap()).unwrap();
             assert_eq!(request.command, Command::GetQueueCurrentIndex);
@@ -355,6 +358,7 @@ fn alarm_poll_faults_and_fault_refuses_motion_until_acknowledged() {
     s.at(100);
     s.index(7);
     s.at(500);
+    s.index(7);
     assert_eq!(s.sent().command, Command::GetAlarms);
     let alarms: Alarms = [AlarmCode::PLAN_INVERSE_CALC].into_iter().collect();
     s.reply(Reply::Alarms(alarms));

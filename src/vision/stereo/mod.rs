@@ -127,10 +127,11 @@ pub struct StereoParams {
 impl Default for StereoParams {
     fn default() -> Self {
         StereoParams {
-            p1: 8,
+            // Tuned on Middlebury Motorcycle (bench/compare_stereo.py).
+            p1: 14,
             p2: 96,
             paths: Paths::Four,
-            uniqueness_percent: 10,
+            uniqueness_percent: 5,
             lr_max_diff: Some(1),
             speckle_size: 100,
             speckle_range: 32,

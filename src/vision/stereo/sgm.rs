@@ -5,11 +5,12 @@
 //! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
 //!
 //! Two passes over the band keep a single aggregated volume `S`:
-//! - downwards: left-to-right and right-to-left along the row, and the
-//!   paths from the row above (vertical, plus both diagonals with 8 paths);
-//! - upwards: the paths from the row below, added into `S`; the row is then
-//!   complete, and winner-take-all, uniqueness, subpixel and the left-right
-//!   check run on it at once.
+//! - downwards: the paths from the row above (vertical, plus both
+//!   diagonals with 8 paths), left-to-right and right-to-left along the row;
+//! - upwards: the paths from the row below, added to `S` into a row buffer
+//!   (`S` is read once, never written back); the row is then complete, and
+//!   winner-take-all, uniqueness, subpixel and the left-right check run on
+//!   it at once.
 
 use super::census;
 use super::simd::Lanes;
@@ -55,6 +56,7 @@ pub struct Workspace {
     planes: Vec<u8>,
     cost: Vec<u16>,
     sum: Vec<u16>,
+    total: Vec<u16>,
     horizontal: Vec<u16>,
     vertical_prev: Vec<u16>,
     vertical_cur: Vec<u16>,
@@ -87,7 +89,8 @@ impl Workspace {
             planes: vec![0; 8 * w],
             cost: vec![0; rw * dp],
             sum: vec![0; rows * rw * dp],
-            horizontal: vec![0; dp],
+            total: vec![0; rw * dp],
+            horizontal: vec![0; 2 * dp],
             vertical_prev: vec![0; dirs * (rw + 2) * dp],
             vertical_cur: vec![0; dirs * (rw + 2) * dp],
             vertical_prev_min: vec![0; dirs * (rw + 2)],
@@ -99,21 +102,23 @@ impl Workspace {
     }
 }
 
-/// Whether a path step stores into the sum or adds to it.
-#[derive(Clone, Copy, PartialEq, Eq)]
+/// Where a path step puts its costs: `sum_out = costs` (the first path of a
+/// row) or `sum_out = sum_in + costs`.
+#[derive(Clone, Copy)]
 enum Accumulate {
     Store,
-    Add,
+    Add(*const u16),
 }
 
 /// One path step for one pixel: reads the predecessor's costs `prev`
 /// (whose minimum is `prev_min`), writes this pixel's into `cur` (may be
-/// `prev`: every vector is read before it is overwritten) and into `sum`.
-/// Returns the minimum of the new costs.
+/// `prev`: every vector is read before it is overwritten) and accumulates
+/// them into `sum`. Returns the minimum of the new costs.
 ///
 /// # Safety
 /// All pointers valid for `dp` elements, `dp` a multiple of `L::N`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 unsafe fn step<L: Lanes>(
     cost: *const u16,
     prev: *const u16,
@@ -148,7 +153,7 @@ unsafe fn step<L: Lanes>(
             L::store(cur.add(k * L::N), value);
             let total = match acc {
                 Accumulate::Store => value,
-                Accumulate::Add => L::add(L::load(sum.add(k * L::N)), value),
+                Accumulate::Add(sum_in) => L::add(L::load(sum_in.add(k * L::N)), value),
             };
             L::store(sum.add(k * L::N), total);
             new_min = L::min(new_min, value);
@@ -170,7 +175,7 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize) {
         // w - 1 - x + dmin + k, so the band is one contiguous run.
         let start = w - 1 - x + usize::from(g.band.dmin);
         let out = &mut ws.cost[i * dp..(i + 1) * dp];
-        for k in (0..dp).step_by(L::N) {
+        for k in (0..dp / L::N).map(|k| k * L::N) {
             debug_assert!(start + k + L::N <= right.len());
             // SAFETY: start + dp <= w + dp (the ROI keeps x >= dmax - 1), and
             // out holds dp elements.
@@ -244,61 +249,80 @@ pub unsafe fn match_band<L: Lanes>(
     let dirs = vertical_dirs(params.paths);
     census_rows(g, ws, left, right, y_start, y_end);
 
-    // Downwards: horizontal paths and the paths from the row above.
+    // Downwards: the paths from the row above, then both horizontal paths
+    // (interleaved: two independent dependency chains per iteration).
     ws.vertical_prev.fill(0);
     ws.vertical_prev_min.fill(0);
     for r in 0..rows {
         // SAFETY: the CPU supports L (the caller's contract).
         unsafe { cost_row::<L>(g, ws, r) };
-        let sum = &mut ws.sum[r * rw * dp..(r + 1) * rw * dp];
+        let sum = ws.sum[r * rw * dp..(r + 1) * rw * dp].as_mut_ptr();
+        vertical_paths::<L>(ws, sum, sum, true, dirs, rw, dp, p1, p2, false);
         let cost = ws.cost.as_ptr();
+        ws.horizontal.fill(0);
         let h = ws.horizontal.as_mut_ptr();
-        for (order, acc) in [(false, Accumulate::Store), (true, Accumulate::Add)] {
-            ws.horizontal.fill(0);
-            let mut min = 0;
-            for j in 0..rw {
-                let i = if order { rw - 1 - j } else { j };
-                // SAFETY: i < rw; cost and sum hold rw vectors of dp, h one.
-                min = unsafe {
-                    step::<L>(
-                        cost.add(i * dp),
-                        h,
-                        min,
-                        h,
-                        sum.as_mut_ptr().add(i * dp),
-                        acc,
-                        dp,
-                        p1,
-                        p2,
-                    )
-                };
+        let (mut min_lr, mut min_rl) = (0, 0);
+        for j in 0..rw {
+            let (a, b) = (j * dp, (rw - 1 - j) * dp);
+            // SAFETY: a, b < rw * dp: cost and sum hold rw vectors of dp,
+            // horizontal holds two.
+            unsafe {
+                min_lr = step::<L>(
+                    cost.add(a),
+                    h,
+                    min_lr,
+                    h,
+                    sum.add(a),
+                    Accumulate::Add(sum.add(a)),
+                    dp,
+                    p1,
+                    p2,
+                );
+                let h2 = h.add(dp);
+                min_rl = step::<L>(
+                    cost.add(b),
+                    h2,
+                    min_rl,
+                    h2,
+                    sum.add(b),
+                    Accumulate::Add(sum.add(b)),
+                    dp,
+                    p1,
+                    p2,
+                );
             }
         }
-        vertical_paths::<L>(ws, r, dirs, rw, dp, p1, p2, false);
     }
 
-    // Upwards: the paths from the row below, then the decision per row.
+    // Upwards: the paths from the row below, summed into a row buffer,
+    // then the decision for that row.
     ws.vertical_prev.fill(0);
     ws.vertical_prev_min.fill(0);
     for r in (0..rows).rev() {
         // SAFETY: as above.
         unsafe { cost_row::<L>(g, ws, r) };
-        vertical_paths::<L>(ws, r, dirs, rw, dp, p1, p2, true);
+        let sum = ws.sum[r * rw * dp..(r + 1) * rw * dp].as_ptr();
+        let total = ws.total.as_mut_ptr();
+        vertical_paths::<L>(ws, sum, total, false, dirs, rw, dp, p1, p2, true);
         let y = y_start + r;
         if y >= out_start && y - out_start < out.len() / g.width {
             let row = &mut out[(y - out_start) * g.width..(y - out_start + 1) * g.width];
-            decide_row::<L>(g, params, ws, r, row);
+            decide_row::<L>(g, params, ws, row);
         }
     }
 }
 
 /// Paths arriving from the previous row (above when going down, below when
-/// going up), added into the sum of band row `r`.
+/// going up): `sum_out = sum_in + paths`, or `sum_out = paths` when `store`
+/// (then `sum_in` is unused). Both point at `rw` vectors of `dp`; they may be
+/// the same row.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn vertical_paths<L: Lanes>(
     ws: &mut Workspace,
-    r: usize,
+    sum_in: *const u16,
+    sum_out: *mut u16,
+    store: bool,
     dirs: &[isize],
     rw: usize,
     dp: usize,
@@ -306,7 +330,6 @@ fn vertical_paths<L: Lanes>(
     p2: u16,
     upwards: bool,
 ) {
-    let sum = &mut ws.sum[r * rw * dp..(r + 1) * rw * dp];
     let stride = (rw + 2) * dp;
     for (k, &dx) in dirs.iter().enumerate() {
         // Going up, a diagonal that came down-right returns up-left.
@@ -315,18 +338,33 @@ fn vertical_paths<L: Lanes>(
         let prev_min = &ws.vertical_prev_min[k * (rw + 2)..(k + 1) * (rw + 2)];
         let cur = &mut ws.vertical_cur[k * stride..(k + 1) * stride];
         let cur_min = &mut ws.vertical_cur_min[k * (rw + 2)..(k + 1) * (rw + 2)];
+        // The first direction reads sum_in; later ones add to what it wrote.
+        let source = if k == 0 {
+            sum_in
+        } else {
+            sum_out as *const u16
+        };
         for i in 0..rw {
             // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
             let from = (i as isize + 1 + dx) as usize;
-            // SAFETY: from and i + 1 are < rw + 2 slots of dp elements.
+            if k == 0 && !store {
+                prefetch(source.wrapping_add((i + 8) * dp), dp);
+            }
+            // SAFETY: from and i + 1 are < rw + 2 slots of dp elements; the
+            // sums hold rw vectors of dp (the caller's contract).
             cur_min[i + 1] = unsafe {
+                let acc = if k == 0 && store {
+                    Accumulate::Store
+                } else {
+                    Accumulate::Add(source.add(i * dp))
+                };
                 step::<L>(
                     ws.cost.as_ptr().add(i * dp),
                     prev.as_ptr().add(from * dp),
                     prev_min[from],
                     cur.as_mut_ptr().add((i + 1) * dp),
-                    sum.as_mut_ptr().add(i * dp),
-                    Accumulate::Add,
+                    sum_out.add(i * dp),
+                    acc,
                     dp,
                     p1,
                     p2,
@@ -338,21 +376,32 @@ fn vertical_paths<L: Lanes>(
     std::mem::swap(&mut ws.vertical_prev_min, &mut ws.vertical_cur_min);
 }
 
+/// Ask for `len` u16 at `p` to be fetched into the cache: the upward pass
+/// reads the sum volume from memory, one row at a time.
+#[inline(always)]
+fn prefetch(p: *const u16, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    for line in (0..len).step_by(32) {
+        // SAFETY: prefetching never faults, whatever the address.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                p.wrapping_add(line) as *const i8,
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (p, len);
+}
+
 /// Winner-take-all with uniqueness and subpixel refinement on the complete
-/// sums of band row `r`, then the left-right check (as OpenCV's SGBM does
+/// sums of one row (`total`), then the left-right check (as OpenCV's SGBM does
 /// it: the right disparity of a column is the best left match landing on
 /// it). Writes one full-width image row.
 #[inline(always)]
-fn decide_row<L: Lanes>(
-    g: &Geometry,
-    params: &StereoParams,
-    ws: &mut Workspace,
-    r: usize,
-    row: &mut [u16],
-) {
+fn decide_row<L: Lanes>(g: &Geometry, params: &StereoParams, ws: &mut Workspace, row: &mut [u16]) {
     let (dp, rw, d) = (g.padded(), g.roi_width(), g.count());
     let dmin = i32::from(g.band.dmin);
-    let sum = &ws.sum[r * rw * dp..(r + 1) * rw * dp];
+    let sum = &ws.total;
     row.fill(INVALID_DISPARITY);
     ws.right_disp.fill(-1);
     ws.right_cost.fill(u16::MAX);
@@ -360,13 +409,13 @@ fn decide_row<L: Lanes>(
     for i in 0..rw {
         let s = &sum[i * dp..(i + 1) * dp];
         let mut vmin = L::splat(u16::MAX);
-        for k in (0..dp).step_by(L::N) {
+        for k in (0..dp / L::N).map(|k| k * L::N) {
             // SAFETY: k + N <= dp = s.len().
             vmin = L::min(vmin, unsafe { L::load(s.as_ptr().add(k)) });
         }
         let min_cost = L::hmin(vmin);
-        let best = (0..dp)
-            .step_by(L::N)
+        let best = (0..dp / L::N)
+            .map(|k| k * L::N)
             // SAFETY: as above.
             .find_map(|k| {
                 L::first_eq(unsafe { L::load(s.as_ptr().add(k)) }, min_cost).map(|lane| k + lane)
@@ -376,7 +425,7 @@ fn decide_row<L: Lanes>(
             ws.scratch.copy_from_slice(s);
             ws.scratch[best.saturating_sub(1)..=(best + 1).min(dp - 1)].fill(u16::MAX);
             let mut vsecond = L::splat(u16::MAX);
-            for k in (0..dp).step_by(L::N) {
+            for k in (0..dp / L::N).map(|k| k * L::N) {
                 // SAFETY: scratch holds dp elements.
                 vsecond = L::min(vsecond, unsafe { L::load(ws.scratch.as_ptr().add(k)) });
             }
@@ -412,14 +461,13 @@ fn decide_row<L: Lanes>(
                 || right[xr as usize] < dmin
                 || (right[xr as usize] - d).abs() <= max_diff
         };
-        for x in g.roi.x0..g.roi.x1 {
-            let d1 = row[x];
-            if d1 == INVALID_DISPARITY {
+        for (x, d) in row.iter_mut().enumerate().take(g.roi.x1).skip(g.roi.x0) {
+            if *d == INVALID_DISPARITY {
                 continue;
             }
-            let (lo, hi) = (i32::from(d1) >> 4, (i32::from(d1) + 15) >> 4);
+            let (lo, hi) = (i32::from(*d) >> 4, (i32::from(*d) + 15) >> 4);
             if !consistent(x as i32 - lo, lo) && !consistent(x as i32 - hi, hi) {
-                row[x] = INVALID_DISPARITY;
+                *d = INVALID_DISPARITY;
             }
         }
     }

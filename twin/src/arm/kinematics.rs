@@ -12,7 +12,8 @@ pub const REAR_ARM_MM: f64 = 135.0;
 pub const FOREARM_MM: f64 = 147.0;
 
 /// Joint ranges, degrees, J1..J4 (User Guide V2.3.1 Table 2.2).
-pub const JOINT_LIMITS_DEG: [(f64, f64); 4] = [(-90.0, 90.0), (0.0, 85.0), (-10.0, 90.0), (-90.0, 90.0)];
+pub const JOINT_LIMITS_DEG: [(f64, f64); 4] =
+    [(-90.0, 90.0), (0.0, 85.0), (-10.0, 90.0), (-90.0, 90.0)];
 
 use firmware_protocol::AlarmCode;
 
@@ -35,7 +36,12 @@ impl Pose {
     }
 
     pub fn from_array(a: [f64; 4]) -> Pose {
-        Pose { x: a[0], y: a[1], z: a[2], r: a[3] }
+        Pose {
+            x: a[0],
+            y: a[1],
+            z: a[2],
+            r: a[3],
+        }
     }
 }
 
@@ -51,7 +57,11 @@ pub struct ToolBias {
 impl Default for ToolBias {
     /// The bias most scripts set for the suction cup and gripper.
     fn default() -> Self {
-        ToolBias { x: 59.7, y: 0.0, z: 0.0 }
+        ToolBias {
+            x: 59.7,
+            y: 0.0,
+            z: 0.0,
+        }
     }
 }
 
@@ -127,7 +137,10 @@ pub fn check_limits(j: &Joints) -> Result<(), Unreachable> {
             return Err(Unreachable::JointLimit { joint, upper: true });
         }
         if angle < lo - SLACK_DEG {
-            return Err(Unreachable::JointLimit { joint, upper: false });
+            return Err(Unreachable::JointLimit {
+                joint,
+                upper: false,
+            });
         }
     }
     Ok(())
@@ -152,7 +165,11 @@ mod tests {
 
     #[test]
     fn inverse_undoes_forward_over_the_joint_box() {
-        let bias = ToolBias { x: 59.7, y: 3.0, z: -5.0 };
+        let bias = ToolBias {
+            x: 59.7,
+            y: 3.0,
+            z: -5.0,
+        };
         for j1 in [-80.0, -30.0, 0.0, 45.0, 85.0] {
             for j2 in [5.0, 30.0, 60.0, 80.0] {
                 for j3 in [-5.0, 20.0, 50.0, 85.0] {
@@ -169,7 +186,12 @@ mod tests {
 
     #[test]
     fn beyond_reach_is_an_inverse_calc_alarm() {
-        let far = Pose { x: 400.0, y: 0.0, z: 0.0, r: 0.0 };
+        let far = Pose {
+            x: 400.0,
+            y: 0.0,
+            z: 0.0,
+            r: 0.0,
+        };
         let err = inverse(&far, &ToolBias::default()).unwrap_err();
         assert_eq!(err, Unreachable::OutOfWorkspace);
         assert_eq!(err.alarm_code(), AlarmCode(0x11));
@@ -177,11 +199,32 @@ mod tests {
 
     #[test]
     fn behind_the_base_is_a_j1_limit_alarm() {
-        let behind = Pose { x: -200.0, y: 10.0, z: 0.0, r: 0.0 };
+        let behind = Pose {
+            x: -200.0,
+            y: 10.0,
+            z: 0.0,
+            r: 0.0,
+        };
         let err = inverse(&behind, &ToolBias::default()).unwrap_err();
-        assert_eq!(err, Unreachable::JointLimit { joint: 1, upper: true });
+        assert_eq!(
+            err,
+            Unreachable::JointLimit {
+                joint: 1,
+                upper: true
+            }
+        );
         assert_eq!(err.alarm_code(), AlarmCode(0x40));
-        let low_r = Pose { x: 200.0, y: 0.0, z: 0.0, r: -120.0 };
-        assert_eq!(inverse(&low_r, &ToolBias::default()).unwrap_err().alarm_code(), AlarmCode(0x47));
+        let low_r = Pose {
+            x: 200.0,
+            y: 0.0,
+            z: 0.0,
+            r: -120.0,
+        };
+        assert_eq!(
+            inverse(&low_r, &ToolBias::default())
+                .unwrap_err()
+                .alarm_code(),
+            AlarmCode(0x47)
+        );
     }
 }

@@ -21,8 +21,8 @@ pub mod queue;
 pub mod tool;
 
 use firmware_protocol::params::{
-    DeviceString, EndEffectorParams, EndEffectorState, HomeParams, Pose as WirePose, PtpCommonParams,
-    PtpCoordinateParams, PtpJointParams, PtpJumpParams, Version,
+    DeviceString, EndEffectorParams, EndEffectorState, HomeParams, Pose as WirePose,
+    PtpCommonParams, PtpCoordinateParams, PtpJointParams, PtpJumpParams, Version,
 };
 use firmware_protocol::{AlarmCode, Alarms, Command, Reply, Request};
 use nalgebra::Isometry3;
@@ -42,8 +42,7 @@ pub const FACTORY_HOME: Joints = Joints([0.0, 45.0, 45.0, 0.0]);
 /// (simulated time) while the arm moves.
 const STEP_S: f64 = 0.005;
 
-#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ArmConfig {
     pub queue_capacity: usize,
     pub tool: ToolKind,
@@ -70,15 +69,39 @@ impl Default for ArmConfig {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum ArmEvent {
-    Pick { id: u32, tool: ToolKind },
-    Release { id: u32, place: &'static str, x: f64, y: f64, z: f64 },
+    Pick {
+        id: u32,
+        tool: ToolKind,
+    },
+    Release {
+        id: u32,
+        place: &'static str,
+        x: f64,
+        y: f64,
+        z: f64,
+    },
     /// The tool was actuated and took nothing.
-    Missed { tool: ToolKind, #[serde(flatten)] miss: Miss },
+    Missed {
+        tool: ToolKind,
+        #[serde(flatten)]
+        miss: Miss,
+    },
     /// The tool met workpieces it does not hold.
-    Collision { tool: ToolKind, ids: Vec<u32>, pushed: Vec<u32> },
-    Alarm { code: u8, index: Option<u64> },
-    QueueFull { dropped: &'static str },
-    CommandDone { index: u64 },
+    Collision {
+        tool: ToolKind,
+        ids: Vec<u32>,
+        pushed: Vec<u32>,
+    },
+    Alarm {
+        code: u8,
+        index: Option<u64>,
+    },
+    QueueFull {
+        dropped: &'static str,
+    },
+    CommandDone {
+        index: u64,
+    },
 }
 
 /// A command the queue is running.
@@ -139,8 +162,14 @@ impl Arm {
             alarms: Alarms::default(),
             queue,
             running: None,
-            suction: EndEffectorState { enable_ctrl: false, on: false },
-            gripper: EndEffectorState { enable_ctrl: false, on: false },
+            suction: EndEffectorState {
+                enable_ctrl: false,
+                on: false,
+            },
+            gripper: EndEffectorState {
+                enable_ctrl: false,
+                on: false,
+            },
             held: None,
             touching: Vec::new(),
             stalled: None,
@@ -195,21 +224,37 @@ impl Arm {
             let index = match self.queue.push(request.command.clone()) {
                 Some(index) => index,
                 None => {
-                    self.emit(ArmEvent::QueueFull { dropped: request.command.name() });
+                    self.emit(ArmEvent::QueueFull {
+                        dropped: request.command.name(),
+                    });
                     self.queue.last_index()
                 }
             };
             return Reply::to_setter(request, index).unwrap_or(Reply::Ack(request.id()));
         }
-        let reply = match &request.command {
-            C::GetDeviceSn => Reply::DeviceSn(DeviceString::try_from(self.config.serial_number.as_str()).unwrap_or_default()),
+        match &request.command {
+            C::GetDeviceSn => Reply::DeviceSn(
+                DeviceString::try_from(self.config.serial_number.as_str()).unwrap_or_default(),
+            ),
             C::GetDeviceName => Reply::DeviceName(self.name.clone()),
-            C::GetDeviceVersion => Reply::DeviceVersion(Version { major: 3, minor: 7, revision: 0, extra: heapless::Vec::new() }),
+            C::GetDeviceVersion => Reply::DeviceVersion(Version {
+                major: 3,
+                minor: 7,
+                revision: 0,
+                extra: heapless::Vec::new(),
+            }),
             C::GetPose => Reply::Pose(self.wire_pose()),
             C::GetAlarms => Reply::Alarms(self.alarms),
             C::GetHomeParams => {
-                let h = self.home.unwrap_or_else(|| forward(&FACTORY_HOME, &self.bias));
-                Reply::HomeParams(HomeParams { x: h.x as f32, y: h.y as f32, z: h.z as f32, r: h.r as f32 })
+                let h = self
+                    .home
+                    .unwrap_or_else(|| forward(&FACTORY_HOME, &self.bias));
+                Reply::HomeParams(HomeParams {
+                    x: h.x as f32,
+                    y: h.y as f32,
+                    z: h.z as f32,
+                    r: h.r as f32,
+                })
             }
             C::GetHomeStatus => Reply::HomeStatus(self.homed),
             C::GetEndEffectorParams => Reply::EndEffectorParams(EndEffectorParams {
@@ -238,21 +283,28 @@ impl Arm {
                 acceleration_ratio: self.params.acceleration_ratio as f32,
             }),
             C::GetQueueCurrentIndex => Reply::QueueCurrentIndex(self.queue.current_index()),
-            C::GetQueueLeftSpace => {
-                Reply::QueueLeftSpace(firmware_protocol::params::LeftSpace::U32(self.queue.left_space() as u32))
+            C::GetQueueLeftSpace => Reply::QueueLeftSpace(
+                firmware_protocol::params::LeftSpace::U32(self.queue.left_space() as u32),
+            ),
+            C::GetQueueMotionFinish => {
+                Reply::QueueMotionFinish(self.running.is_none() && self.queue.is_empty())
             }
-            C::GetQueueMotionFinish => Reply::QueueMotionFinish(self.running.is_none() && self.queue.is_empty()),
             setter => {
                 self.apply(setter, world);
                 Reply::Ack(request.id())
             }
-        };
-        reply
+        }
     }
 
     fn wire_pose(&self) -> WirePose {
         let p = self.pose();
-        WirePose { x: p.x as f32, y: p.y as f32, z: p.z as f32, r: p.r as f32, joints: self.joints.0.map(|j| j as f32) }
+        WirePose {
+            x: p.x as f32,
+            y: p.y as f32,
+            z: p.z as f32,
+            r: p.r as f32,
+            joints: self.joints.0.map(|j| j as f32),
+        }
     }
 
     /// Runs a setter now: sent immediately, or reached in the queue.
@@ -260,18 +312,27 @@ impl Arm {
         use Command as C;
         match command {
             C::SetDeviceName(name) => self.name = name.clone(),
-            C::ResetPose(p) => {
-                if p.manual {
-                    self.joints.0[1] = f64::from(p.rear_arm_angle);
-                    self.joints.0[2] = f64::from(p.front_arm_angle);
-                }
+            // Automatic (not manual) reset reads the angle sensors, which
+            // in the twin always agree with the joints.
+            C::ResetPose(p) if p.manual => {
+                self.joints.0[1] = f64::from(p.rear_arm_angle);
+                self.joints.0[2] = f64::from(p.front_arm_angle);
             }
             C::ClearAlarms => self.alarms = Alarms::default(),
             C::SetHomeParams(h) => {
-                self.home = Some(Pose { x: h.x.into(), y: h.y.into(), z: h.z.into(), r: h.r.into() })
+                self.home = Some(Pose {
+                    x: h.x.into(),
+                    y: h.y.into(),
+                    z: h.z.into(),
+                    r: h.r.into(),
+                })
             }
             C::SetEndEffectorParams(b) => {
-                self.bias = ToolBias { x: b.x_bias.into(), y: b.y_bias.into(), z: b.z_bias.into() }
+                self.bias = ToolBias {
+                    x: b.x_bias.into(),
+                    y: b.y_bias.into(),
+                    z: b.z_bias.into(),
+                }
             }
             C::SetSuctionCup(state) => {
                 self.suction = *state;
@@ -349,7 +410,10 @@ impl Arm {
                     Ok(id) => self.pick(id, world),
                     // A cup switched on in the air picks on contact later.
                     Err(Miss::NothingThere) if self.config.tool == ToolKind::SuctionCup => {}
-                    Err(miss) => self.emit(ArmEvent::Missed { tool: self.config.tool, miss }),
+                    Err(miss) => self.emit(ArmEvent::Missed {
+                        tool: self.config.tool,
+                        miss,
+                    }),
                 }
             }
             _ => {}
@@ -360,9 +424,15 @@ impl Arm {
         let frame = self.tool_frame(world);
         if let Some(cube) = world.cube_mut(id) {
             cube.place = Place::Held;
-            self.held = Some(Held { id, grasp: frame.inverse() * cube.pose });
+            self.held = Some(Held {
+                id,
+                grasp: frame.inverse() * cube.pose,
+            });
             self.world_changed = true;
-            self.emit(ArmEvent::Pick { id, tool: self.config.tool });
+            self.emit(ArmEvent::Pick {
+                id,
+                tool: self.config.tool,
+            });
         }
     }
 
@@ -373,8 +443,18 @@ impl Arm {
         tool::settle(world, held.id);
         if let Some(cube) = world.cubes.iter().find(|c| c.id == held.id) {
             let c = cube.centre();
-            let place = if cube.place == Place::Tray { "tray" } else { "bin" };
-            self.emit(ArmEvent::Release { id: held.id, place, x: c.x, y: c.y, z: c.z });
+            let place = if cube.place == Place::Tray {
+                "tray"
+            } else {
+                "bin"
+            };
+            self.emit(ArmEvent::Release {
+                id: held.id,
+                place,
+                x: c.x,
+                y: c.y,
+                z: c.z,
+            });
         }
         self.world_changed = true;
     }
@@ -387,7 +467,10 @@ impl Arm {
     /// raised by planning).
     pub fn raise_alarm(&mut self, code: AlarmCode) {
         self.alarms.insert(code);
-        self.emit(ArmEvent::Alarm { code: code.0, index: None });
+        self.emit(ArmEvent::Alarm {
+            code: code.0,
+            index: None,
+        });
     }
 
     /// The held workpiece slips off the tool (fault injection).
@@ -428,7 +511,11 @@ impl Arm {
             };
             // A stalled joint never reaches its target; a WAIT still ends.
             let stalled = self.stalled.is_some() && !running.plan.segments.is_empty();
-            let end = if stalled { f64::INFINITY } else { running.end() };
+            let end = if stalled {
+                f64::INFINITY
+            } else {
+                running.end()
+            };
             let t = to.min(self.now + STEP_S).min(end);
             let index = running.index;
             if let Some(j) = running.plan.joints_at(t - running.started, &self.bias) {
@@ -452,7 +539,7 @@ impl Arm {
     /// whether a command is now running.
     fn start_next(&mut self, world: &mut World) -> bool {
         loop {
-            let next_is_home = matches!(self.queue_peek(), Some(Command::Home(_)));
+            let next_is_home = matches!(self.queue.peek(), Some(Command::Home(_)));
             if !self.alarms.is_empty() && !next_is_home {
                 return false;
             }
@@ -463,7 +550,8 @@ impl Arm {
             let planned = match &command {
                 Command::Ptp(p) => {
                     let target = [p.x, p.y, p.z, p.r].map(f64::from);
-                    plan_ptp(p.mode, target, self.joints, &self.bias, &self.params).map(|plan| (plan, 0.0))
+                    plan_ptp(p.mode, target, self.joints, &self.bias, &self.params)
+                        .map(|plan| (plan, 0.0))
                 }
                 Command::Home(_) => {
                     self.alarms = Alarms::default();
@@ -472,12 +560,19 @@ impl Arm {
                         None => Ok(FACTORY_HOME),
                     };
                     to.map(|to| {
-                        let plan = Plan { segments: vec![motion::joint_segment(self.joints, to, &self.params)] };
+                        let plan = Plan {
+                            segments: vec![motion::joint_segment(self.joints, to, &self.params)],
+                        };
                         let dwell = (self.config.homing_s - plan.duration()).max(0.0);
                         (plan, dwell)
                     })
                 }
-                Command::Wait { ms } => Ok((Plan { segments: Vec::new() }, f64::from(*ms) / 1000.0)),
+                Command::Wait { ms } => Ok((
+                    Plan {
+                        segments: Vec::new(),
+                    },
+                    f64::from(*ms) / 1000.0,
+                )),
                 setter => {
                     self.apply(setter, world);
                     self.queue.complete(index);
@@ -490,21 +585,25 @@ impl Arm {
                     if matches!(command, Command::Home(_)) {
                         self.homed = true;
                     }
-                    self.running = Some(Running { index, started, plan, dwell });
+                    self.running = Some(Running {
+                        index,
+                        started,
+                        plan,
+                        dwell,
+                    });
                     return true;
                 }
                 Err(unreachable) => {
                     let code = unreachable.alarm_code();
                     self.alarms.insert(code);
-                    self.emit(ArmEvent::Alarm { code: code.0, index: Some(index) });
+                    self.emit(ArmEvent::Alarm {
+                        code: code.0,
+                        index: Some(index),
+                    });
                     self.queue.complete(index);
                 }
             }
         }
-    }
-
-    fn queue_peek(&self) -> Option<&Command> {
-        self.queue.peek()
     }
 
     /// The held workpiece follows the tool; the cup takes what it touches;
@@ -523,7 +622,11 @@ impl Arm {
         let jaw_gap = self.jaw_gap(world);
         let g = self.config.geometry;
         let now = collision::touching(world, &frame, self.config.tool, jaw_gap, &g);
-        let new: Vec<u32> = now.iter().copied().filter(|id| !self.touching.contains(id)).collect();
+        let new: Vec<u32> = now
+            .iter()
+            .copied()
+            .filter(|id| !self.touching.contains(id))
+            .collect();
         if !new.is_empty() {
             let mut pushed = Vec::new();
             if g.push_aside {
@@ -534,7 +637,11 @@ impl Arm {
                 }
                 self.world_changed |= !pushed.is_empty();
             }
-            self.emit(ArmEvent::Collision { tool: self.config.tool, ids: new, pushed });
+            self.emit(ArmEvent::Collision {
+                tool: self.config.tool,
+                ids: new,
+                pushed,
+            });
         }
         self.touching = now;
     }
@@ -559,7 +666,10 @@ impl Arm {
 }
 
 fn is_motion(command: &Command) -> bool {
-    matches!(command, Command::Ptp(_) | Command::Home(_) | Command::Wait { .. })
+    matches!(
+        command,
+        Command::Ptp(_) | Command::Home(_) | Command::Wait { .. }
+    )
 }
 
 #[cfg(test)]

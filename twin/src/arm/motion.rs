@@ -103,16 +103,27 @@ impl Trapezoid {
 
     /// The same shape stretched to take `k` times as long.
     fn stretched(&self, k: f64) -> Trapezoid {
-        Trapezoid { d: self.d, v: self.v / k, a: self.a / (k * k) }
+        Trapezoid {
+            d: self.d,
+            v: self.v / k,
+            a: self.a / (k * k),
+        }
     }
 }
 
 /// A straight line in joint or Cartesian space.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Path {
-    Joint { from: Joints, to: Joints },
+    Joint {
+        from: Joints,
+        to: Joints,
+    },
     /// `end` is the joint solution of `to`, computed once when planned.
-    Linear { from: Pose, to: Pose, end: Joints },
+    Linear {
+        from: Pose,
+        to: Pose,
+        end: Joints,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -188,17 +199,41 @@ pub fn plan_ptp(
     let here = forward(&start, bias);
     let add = |a: [f64; 4]| std::array::from_fn(|i| a[i] + target[i]);
     let segments = match mode {
-        MovjXyz => vec![joint_segment(start, inverse(&Pose::from_array(target), bias)?, params)],
-        MovjXyzInc => vec![joint_segment(start, inverse(&Pose::from_array(add(here.as_array())), bias)?, params)],
+        MovjXyz => vec![joint_segment(
+            start,
+            inverse(&Pose::from_array(target), bias)?,
+            params,
+        )],
+        MovjXyzInc => vec![joint_segment(
+            start,
+            inverse(&Pose::from_array(add(here.as_array())), bias)?,
+            params,
+        )],
         MovjAngle => vec![joint_segment(start, limited(Joints(target))?, params)],
         MovjAngleInc => vec![joint_segment(start, limited(Joints(add(start.0)))?, params)],
-        MovlXyz => vec![linear_segment(here, Pose::from_array(target), bias, params)?],
-        MovlXyzInc => vec![linear_segment(here, Pose::from_array(add(here.as_array())), bias, params)?],
+        MovlXyz => vec![linear_segment(
+            here,
+            Pose::from_array(target),
+            bias,
+            params,
+        )?],
+        MovlXyzInc => vec![linear_segment(
+            here,
+            Pose::from_array(add(here.as_array())),
+            bias,
+            params,
+        )?],
         MovlAngle => {
             let to = forward(&limited(Joints(target))?, bias);
             vec![linear_segment(here, to, bias, params)?]
         }
-        JumpXyz | JumpMovlXyz => jump(here, Pose::from_array(target), mode == JumpMovlXyz, bias, params)?,
+        JumpXyz | JumpMovlXyz => jump(
+            here,
+            Pose::from_array(target),
+            mode == JumpMovlXyz,
+            bias,
+            params,
+        )?,
         JumpAngle => {
             let to = forward(&limited(Joints(target))?, bias);
             jump(here, to, false, bias, params)?
@@ -220,7 +255,8 @@ fn jump(
     bias: &ToolBias,
     params: &PtpParams,
 ) -> Result<Vec<Segment>, Unreachable> {
-    let top = (from.z.max(to.z) + params.jump_height).min(params.jump_z_limit.max(from.z.max(to.z)));
+    let top =
+        (from.z.max(to.z) + params.jump_height).min(params.jump_z_limit.max(from.z.max(to.z)));
     let lifted = Pose { z: top, ..from };
     let above = Pose { z: top, ..to };
     let up = linear_segment(from, lifted, bias, params)?;
@@ -238,40 +274,66 @@ pub(crate) fn joint_segment(from: Joints, to: Joints, params: &PtpParams) -> Seg
         let (v, a) = params.scale(params.joint_velocity[i], params.joint_acceleration[i]);
         Trapezoid::new(to.0[i] - from.0[i], v.min(MAX_JOINT_DEG_S[i]), a)
     });
-    Segment { path: Path::Joint { from, to }, profile: slowest(profiles) }
+    Segment {
+        path: Path::Joint { from, to },
+        profile: slowest(profiles),
+    }
 }
 
-fn linear_segment(from: Pose, to: Pose, bias: &ToolBias, params: &PtpParams) -> Result<Segment, Unreachable> {
+fn linear_segment(
+    from: Pose,
+    to: Pose,
+    bias: &ToolBias,
+    params: &PtpParams,
+) -> Result<Segment, Unreachable> {
     // Every point of a straight line must be reachable, not only its end.
     const CHECKS: usize = 32;
     let mut joints = Vec::with_capacity(CHECKS + 1);
     for k in 0..=CHECKS {
         let s = k as f64 / CHECKS as f64;
-        joints.push(inverse(&Pose::from_array(lerp4(from.as_array(), to.as_array(), s)), bias)?);
+        joints.push(inverse(
+            &Pose::from_array(lerp4(from.as_array(), to.as_array(), s)),
+            bias,
+        )?);
     }
     let xyz = ((to.x - from.x).powi(2) + (to.y - from.y).powi(2) + (to.z - from.z).powi(2)).sqrt();
     let (v, a) = params.scale(params.xyz_velocity, params.xyz_acceleration);
     let (rv, ra) = params.scale(params.r_velocity, params.r_acceleration);
-    let mut profile = slowest([Trapezoid::new(xyz, v, a), Trapezoid::new(to.r - from.r, rv, ra)].into_iter());
+    let mut profile = slowest(
+        [
+            Trapezoid::new(xyz, v, a),
+            Trapezoid::new(to.r - from.r, rv, ra),
+        ]
+        .into_iter(),
+    );
     // Near the edge of the workspace a straight line needs fast joints;
     // slow the whole line down where it would exceed their top speed.
     if profile.d > 0.0 {
         let peak_progress_rate = profile.v / profile.d;
         let mut k: f64 = 1.0;
         for w in joints.windows(2) {
-            for i in 0..4 {
-                let joint_per_progress = (w[1].0[i] - w[0].0[i]).abs() * CHECKS as f64;
-                k = k.max(joint_per_progress * peak_progress_rate / MAX_JOINT_DEG_S[i]);
+            for ((a, b), max) in w[0].0.iter().zip(w[1].0.iter()).zip(MAX_JOINT_DEG_S) {
+                let joint_per_progress = (b - a).abs() * CHECKS as f64;
+                k = k.max(joint_per_progress * peak_progress_rate / max);
             }
         }
         profile = profile.stretched(k);
     }
     let end = joints[CHECKS];
-    Ok(Segment { path: Path::Linear { from, to, end }, profile })
+    Ok(Segment {
+        path: Path::Linear { from, to, end },
+        profile,
+    })
 }
 
 fn slowest(profiles: impl Iterator<Item = Trapezoid>) -> Trapezoid {
-    profiles.fold(Trapezoid::new(0.0, 1.0, 1.0), |best, p| if p.duration() > best.duration() { p } else { best })
+    profiles.fold(Trapezoid::new(0.0, 1.0, 1.0), |best, p| {
+        if p.duration() > best.duration() {
+            p
+        } else {
+            best
+        }
+    })
 }
 
 #[cfg(test)]
@@ -299,12 +361,28 @@ mod tests {
     fn lower_velocity_ratio_makes_moves_slower() {
         let bias = ToolBias::default();
         let target = [200.0, 50.0, 20.0, 0.0];
-        let fast = plan_ptp(PtpMode::MovlXyz, target, home(), &bias, &PtpParams::default()).unwrap();
-        let slow_params = PtpParams { velocity_ratio: 25.0, acceleration_ratio: 25.0, ..PtpParams::default() };
+        let fast = plan_ptp(
+            PtpMode::MovlXyz,
+            target,
+            home(),
+            &bias,
+            &PtpParams::default(),
+        )
+        .unwrap();
+        let slow_params = PtpParams {
+            velocity_ratio: 25.0,
+            acceleration_ratio: 25.0,
+            ..PtpParams::default()
+        };
         let slow = plan_ptp(PtpMode::MovlXyz, target, home(), &bias, &slow_params).unwrap();
         // A quarter of the speed and acceleration: a triangular profile takes
         // twice as long, a cruising one longer still.
-        assert!(slow.duration() > 1.9 * fast.duration(), "{} vs {}", slow.duration(), fast.duration());
+        assert!(
+            slow.duration() > 1.9 * fast.duration(),
+            "{} vs {}",
+            slow.duration(),
+            fast.duration()
+        );
     }
 
     #[test]
@@ -321,13 +399,39 @@ mod tests {
             (3, angles, forward(&Joints(angles), &bias)),
             (4, angles, forward(&Joints(angles), &bias)),
             (5, angles, forward(&Joints(angles), &bias)),
-            (6, [5.0, -5.0, 5.0, 5.0], forward(&Joints([5.0, 40.0, 50.0, 5.0]), &bias)),
-            (7, [10.0, 0.0, -10.0, 0.0], Pose { x: start_pose.x + 10.0, z: start_pose.z - 10.0, ..start_pose }),
-            (8, [0.0, 20.0, 0.0, 0.0], Pose { y: start_pose.y + 20.0, ..start_pose }),
+            (
+                6,
+                [5.0, -5.0, 5.0, 5.0],
+                forward(&Joints([5.0, 40.0, 50.0, 5.0]), &bias),
+            ),
+            (
+                7,
+                [10.0, 0.0, -10.0, 0.0],
+                Pose {
+                    x: start_pose.x + 10.0,
+                    z: start_pose.z - 10.0,
+                    ..start_pose
+                },
+            ),
+            (
+                8,
+                [0.0, 20.0, 0.0, 0.0],
+                Pose {
+                    y: start_pose.y + 20.0,
+                    ..start_pose
+                },
+            ),
             (9, xyz, Pose::from_array(xyz)),
         ];
         for (code, target, want) in cases {
-            let plan = plan_ptp(PtpMode::try_from(code).unwrap(), target, home(), &bias, &params).unwrap();
+            let plan = plan_ptp(
+                PtpMode::try_from(code).unwrap(),
+                target,
+                home(),
+                &bias,
+                &params,
+            )
+            .unwrap();
             let end = forward(&plan.joints_at(plan.duration(), &bias).unwrap(), &bias);
             for (a, b) in end.as_array().iter().zip(want.as_array().iter()) {
                 assert!((a - b).abs() < 1e-6, "mode {code}: {end:?} != {want:?}");
@@ -338,8 +442,18 @@ mod tests {
     #[test]
     fn jump_lifts_to_the_jump_height_then_descends() {
         let bias = ToolBias::default();
-        let params = PtpParams { jump_height: 30.0, ..PtpParams::default() };
-        let plan = plan_ptp(PtpMode::JumpXyz, [200.0, 60.0, -20.0, 0.0], home(), &bias, &params).unwrap();
+        let params = PtpParams {
+            jump_height: 30.0,
+            ..PtpParams::default()
+        };
+        let plan = plan_ptp(
+            PtpMode::JumpXyz,
+            [200.0, 60.0, -20.0, 0.0],
+            home(),
+            &bias,
+            &params,
+        )
+        .unwrap();
         assert_eq!(plan.segments.len(), 3);
         let top = -8.485 + 30.0;
         for (seg, z) in [(0, top), (1, top), (2, -20.0)] {
@@ -348,9 +462,23 @@ mod tests {
         }
         // Straight up: x and y hold while lifting.
         let lifted = forward(&plan.segments[0].end_joints(), &bias);
-        assert!((lifted.x - 259.104).abs() < 0.01 && lifted.y.abs() < 1e-9, "{lifted:?}");
-        let capped = PtpParams { jump_height: 30.0, jump_z_limit: 0.0, ..PtpParams::default() };
-        let plan = plan_ptp(PtpMode::JumpXyz, [200.0, 60.0, -20.0, 0.0], home(), &bias, &capped).unwrap();
+        assert!(
+            (lifted.x - 259.104).abs() < 0.01 && lifted.y.abs() < 1e-9,
+            "{lifted:?}"
+        );
+        let capped = PtpParams {
+            jump_height: 30.0,
+            jump_z_limit: 0.0,
+            ..PtpParams::default()
+        };
+        let plan = plan_ptp(
+            PtpMode::JumpXyz,
+            [200.0, 60.0, -20.0, 0.0],
+            home(),
+            &bias,
+            &capped,
+        )
+        .unwrap();
         let lifted = forward(&plan.segments[0].end_joints(), &bias);
         assert!((lifted.z - 0.0).abs() < 1e-6, "{lifted:?}");
     }
@@ -360,9 +488,31 @@ mod tests {
         let bias = ToolBias::default();
         // Both ends reachable; the straight line between them passes too
         // close to the base.
-        let start = inverse(&Pose { x: 100.0, y: 150.0, z: 0.0, r: 0.0 }, &bias).unwrap();
-        let err = plan_ptp(PtpMode::MovlXyz, [100.0, -150.0, 0.0, 0.0], start, &bias, &PtpParams::default());
+        let start = inverse(
+            &Pose {
+                x: 100.0,
+                y: 150.0,
+                z: 0.0,
+                r: 0.0,
+            },
+            &bias,
+        )
+        .unwrap();
+        let err = plan_ptp(
+            PtpMode::MovlXyz,
+            [100.0, -150.0, 0.0, 0.0],
+            start,
+            &bias,
+            &PtpParams::default(),
+        );
         assert!(err.is_err());
-        assert!(plan_ptp(PtpMode::MovjXyz, [100.0, -150.0, 0.0, 0.0], start, &bias, &PtpParams::default()).is_ok());
+        assert!(plan_ptp(
+            PtpMode::MovjXyz,
+            [100.0, -150.0, 0.0, 0.0],
+            start,
+            &bias,
+            &PtpParams::default()
+        )
+        .is_ok());
     }
 }

@@ -20,7 +20,13 @@ pub struct Queue<C> {
 
 impl<C> Queue<C> {
     pub fn new(capacity: usize) -> Queue<C> {
-        Queue { capacity, pending: VecDeque::new(), next_index: 1, current_index: 0, started: false }
+        Queue {
+            capacity,
+            pending: VecDeque::new(),
+            next_index: 1,
+            current_index: 0,
+            started: false,
+        }
     }
 
     /// Accepts a command and returns its index, or `None` when full.
@@ -71,10 +77,6 @@ impl<C> Queue<C> {
 
     pub fn stop(&mut self) {
         self.started = false;
-    }
-
-    pub fn is_started(&self) -> bool {
-        self.started
     }
 
     /// Empties the buffer. Indices are not reused: the next command gets a

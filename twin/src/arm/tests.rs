@@ -1,6 +1,8 @@
 //! The simulated arm as a whole: requests in, simulated time, the world.
 
-use firmware_protocol::params::{EndEffectorState, PtpCmd, PtpCommonParams, PtpCoordinateParams, PtpMode};
+use firmware_protocol::params::{
+    EndEffectorState, PtpCmd, PtpCommonParams, PtpCoordinateParams, PtpMode,
+};
 use firmware_protocol::{AlarmCode, Command, Reply, Request};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -13,7 +15,10 @@ fn world(cubes: &[(u32, [f64; 2], f64)]) -> World {
         stage_z_mm: -50.0,
         bin: Bin::default(),
         tray: Tray::default(),
-        cubes: cubes.iter().map(|&(id, xy, yaw)| cube(id, [xy[0], xy[1], 5.0], yaw, 0.0)).collect(),
+        cubes: cubes
+            .iter()
+            .map(|&(id, xy, yaw)| cube(id, [xy[0], xy[1], 5.0], yaw, 0.0))
+            .collect(),
     }
 }
 
@@ -31,7 +36,10 @@ fn cube(id: u32, centre: [f64; 3], yaw_deg: f64, tilt_deg: f64) -> Cube {
 }
 
 fn arm(tool: ToolKind) -> Arm {
-    Arm::new(ArmConfig { tool, ..ArmConfig::default() })
+    Arm::new(ArmConfig {
+        tool,
+        ..ArmConfig::default()
+    })
 }
 
 fn send(arm: &mut Arm, w: &mut World, command: Command) -> Reply {
@@ -50,15 +58,27 @@ fn movl(x: f64, y: f64, z: f64, r: f64) -> Command {
 }
 
 fn ptp(mode: PtpMode, x: f64, y: f64, z: f64, r: f64) -> Command {
-    Command::Ptp(PtpCmd { mode, x: x as f32, y: y as f32, z: z as f32, r: r as f32 })
+    Command::Ptp(PtpCmd {
+        mode,
+        x: x as f32,
+        y: y as f32,
+        z: z as f32,
+        r: r as f32,
+    })
 }
 
 fn suction(on: bool) -> Command {
-    Command::SetSuctionCup(EndEffectorState { enable_ctrl: true, on })
+    Command::SetSuctionCup(EndEffectorState {
+        enable_ctrl: true,
+        on,
+    })
 }
 
 fn gripper(on: bool) -> Command {
-    Command::SetGripper(EndEffectorState { enable_ctrl: true, on })
+    Command::SetGripper(EndEffectorState {
+        enable_ctrl: true,
+        on,
+    })
 }
 
 fn current(arm: &mut Arm, w: &mut World) -> u64 {
@@ -122,7 +142,10 @@ fn moves_take_the_time_their_parameters_give() {
     send(
         &mut a,
         &mut w,
-        Command::SetPtpCommonParams(PtpCommonParams { velocity_ratio: 50.0, acceleration_ratio: 50.0 }),
+        Command::SetPtpCommonParams(PtpCommonParams {
+            velocity_ratio: 50.0,
+            acceleration_ratio: 50.0,
+        }),
     );
     let index = queue(&mut a, &mut w, movl(259.104, 0.0, -8.485, 0.0));
     a.advance(2.51 + 4.45, &mut w);
@@ -162,17 +185,27 @@ fn force_stop_aborts_the_running_move_where_it_is() {
 
 #[test]
 fn clear_empties_the_queue_and_left_space_counts() {
-    let (mut a, mut w) = (Arm::new(ArmConfig { queue_capacity: 3, ..ArmConfig::default() }), world(&[]));
+    let (mut a, mut w) = (
+        Arm::new(ArmConfig {
+            queue_capacity: 3,
+            ..ArmConfig::default()
+        }),
+        world(&[]),
+    );
     let left = |a: &mut Arm, w: &mut World| match send(a, w, Command::GetQueueLeftSpace) {
         Reply::QueueLeftSpace(n) => n.slots(),
         other => panic!("{other:?}"),
     };
     assert_eq!(left(&mut a, &mut w), 3);
-    let indices: Vec<u64> = (0..3).map(|k| queue(&mut a, &mut w, Command::Wait { ms: k })).collect();
+    let indices: Vec<u64> = (0..3)
+        .map(|k| queue(&mut a, &mut w, Command::Wait { ms: k }))
+        .collect();
     assert_eq!(left(&mut a, &mut w), 0);
     // A full queue drops the command and repeats the last index.
     assert_eq!(queue(&mut a, &mut w, Command::Wait { ms: 1 }), indices[2]);
-    assert!(events(&mut a).iter().any(|e| matches!(e, ArmEvent::QueueFull { .. })));
+    assert!(events(&mut a)
+        .iter()
+        .any(|e| matches!(e, ArmEvent::QueueFull { .. })));
     send(&mut a, &mut w, Command::QueueClear);
     assert_eq!(left(&mut a, &mut w), 3);
     send(&mut a, &mut w, Command::QueueStart);
@@ -189,10 +222,16 @@ fn out_of_reach_raises_0x11_and_the_arm_stays() {
     let next = queue(&mut a, &mut w, movl(200.0, 0.0, 0.0, 0.0));
     a.advance(5.0, &mut w);
     assert!(a.alarms().contains(AlarmCode::PLAN_INVERSE_CALC));
-    assert_eq!(current(&mut a, &mut w), bad, "the rejected move is consumed");
+    assert_eq!(
+        current(&mut a, &mut w),
+        bad,
+        "the rejected move is consumed"
+    );
     assert!(close_to(a.pose(), 259.104, 0.0, -8.485), "not executed");
     // The queue holds while the alarm is active; clearing it (ID 20) lets it run.
-    let Reply::Alarms(alarms) = send(&mut a, &mut w, Command::GetAlarms) else { panic!() };
+    let Reply::Alarms(alarms) = send(&mut a, &mut w, Command::GetAlarms) else {
+        panic!()
+    };
     assert_eq!(alarms.iter().collect::<Vec<_>>(), vec![AlarmCode(0x11)]);
     send(&mut a, &mut w, Command::ClearAlarms);
     assert!(a.alarms().is_empty());
@@ -203,15 +242,27 @@ fn out_of_reach_raises_0x11_and_the_arm_stays() {
 fn joint_limits_raise_their_own_alarms() {
     let (mut a, mut w) = (arm(ToolKind::Gripper), world(&[]));
     send(&mut a, &mut w, Command::QueueStart);
-    queue(&mut a, &mut w, ptp(PtpMode::MovjXyz, -150.0, 20.0, 0.0, 0.0));
+    queue(
+        &mut a,
+        &mut w,
+        ptp(PtpMode::MovjXyz, -150.0, 20.0, 0.0, 0.0),
+    );
     a.advance(1.0, &mut w);
     assert!(a.alarms().contains(AlarmCode(0x40)), "J1+: {}", a.alarms());
     send(&mut a, &mut w, Command::ClearAlarms);
-    queue(&mut a, &mut w, ptp(PtpMode::MovjAngle, 0.0, 95.0, 10.0, 0.0));
+    queue(
+        &mut a,
+        &mut w,
+        ptp(PtpMode::MovjAngle, 0.0, 95.0, 10.0, 0.0),
+    );
     a.advance(2.0, &mut w);
     assert!(a.alarms().contains(AlarmCode(0x42)), "J2+: {}", a.alarms());
     send(&mut a, &mut w, Command::ClearAlarms);
-    queue(&mut a, &mut w, ptp(PtpMode::MovjAngleInc, 0.0, 0.0, -60.0, 0.0));
+    queue(
+        &mut a,
+        &mut w,
+        ptp(PtpMode::MovjAngleInc, 0.0, 0.0, -60.0, 0.0),
+    );
     a.advance(3.0, &mut w);
     assert!(a.alarms().contains(AlarmCode(0x45)), "J3−: {}", a.alarms());
 }
@@ -223,14 +274,21 @@ fn homing_takes_simulated_time_and_clears_alarms() {
     queue(&mut a, &mut w, movl(200.0, 40.0, 20.0, 30.0));
     a.advance(3.0, &mut w);
     a.raise_alarm(AlarmCode(0x50));
-    let home = queue(&mut a, &mut w, Command::Home(firmware_protocol::params::HomeCmd { reserved: None }));
+    let home = queue(
+        &mut a,
+        &mut w,
+        Command::Home(firmware_protocol::params::HomeCmd { reserved: None }),
+    );
     a.advance(3.0 + 5.0, &mut w);
     assert!(current(&mut a, &mut w) < home);
     assert!(a.alarms().is_empty());
     a.advance(3.0 + 12.1, &mut w);
     assert_eq!(current(&mut a, &mut w), home);
     assert_eq!(a.joints(), FACTORY_HOME);
-    assert_eq!(send(&mut a, &mut w, Command::GetHomeStatus), Reply::HomeStatus(true));
+    assert_eq!(
+        send(&mut a, &mut w, Command::GetHomeStatus),
+        Reply::HomeStatus(true)
+    );
 }
 
 /// Suction cup over cube 1 (centre 200, 0; top face at arm z −40).
@@ -253,7 +311,13 @@ fn suction_takes_a_cube_within_its_radius() {
     let (a, w, events) = suction_at(1.5, 0.0);
     assert_eq!(a.held(), Some(1));
     assert_eq!(w.cubes[0].place, Place::Held);
-    assert!(events.contains(&ArmEvent::Pick { id: 1, tool: ToolKind::SuctionCup }), "{events:?}");
+    assert!(
+        events.contains(&ArmEvent::Pick {
+            id: 1,
+            tool: ToolKind::SuctionCup
+        }),
+        "{events:?}"
+    );
 }
 
 #[test]
@@ -261,7 +325,12 @@ fn suction_misses_off_centre_and_tilted_faces() {
     let (a, w, events) = suction_at(2.5, 0.0);
     assert_eq!(a.held(), None);
     assert_eq!(w.cubes[0].place, Place::Bin);
-    assert!(!events.iter().any(|e| matches!(e, ArmEvent::Collision { .. })), "contact is not a collision: {events:?}");
+    assert!(
+        !events
+            .iter()
+            .any(|e| matches!(e, ArmEvent::Collision { .. })),
+        "contact is not a collision: {events:?}"
+    );
     let (a, _, _) = suction_at(0.0, 20.0);
     assert_eq!(a.held(), None, "20° tilt is past the 15° limit");
     let (a, _, _) = suction_at(0.0, 10.0);
@@ -272,21 +341,38 @@ fn suction_misses_off_centre_and_tilted_faces() {
 fn a_held_cube_follows_the_tool_and_lands_in_the_tray() {
     let (mut a, mut w, _) = suction_at(0.0, 0.0);
     let tray = w.tray.centre_mm;
-    let over = queue(&mut a, &mut w, ptp(PtpMode::JumpXyz, tray[0], tray[1], -20.0, 0.0));
+    let over = queue(
+        &mut a,
+        &mut w,
+        ptp(PtpMode::JumpXyz, tray[0], tray[1], -20.0, 0.0),
+    );
     a.advance(a.now() + 0.3, &mut w);
     let moving = w.cubes[0].centre();
     let tool = a.tool_frame(&w).translation.vector;
     // Taken on contact, within the contact band above the face.
     let contact = ToolGeometry::default().contact_mm;
-    assert!((moving.z - (tool.z - 5.0)).abs() <= contact && (moving.x - tool.x).abs() < 1e-6, "{moving:?} vs {tool:?}");
+    assert!(
+        (moving.z - (tool.z - 5.0)).abs() <= contact && (moving.x - tool.x).abs() < 1e-6,
+        "{moving:?} vs {tool:?}"
+    );
     run_until(&mut a, &mut w, over);
     let release = queue(&mut a, &mut w, suction(false));
     run_until(&mut a, &mut w, release);
     assert_eq!(w.cubes[0].place, Place::Tray);
     assert_eq!(w.tray_count(), 1);
-    assert!((w.cubes[0].centre().z - 5.0).abs() < 1e-6, "rests on the stage");
+    assert!(
+        (w.cubes[0].centre().z - 5.0).abs() < 1e-6,
+        "rests on the stage"
+    );
     assert!(a.take_world_changed());
-    assert!(events(&mut a).iter().any(|e| matches!(e, ArmEvent::Release { id: 1, place: "tray", .. })));
+    assert!(events(&mut a).iter().any(|e| matches!(
+        e,
+        ArmEvent::Release {
+            id: 1,
+            place: "tray",
+            ..
+        }
+    )));
 }
 
 /// Gripper lowered around cube 1 at (200, 0) with yaw `yaw`, jaws at r = 0,
@@ -319,7 +405,12 @@ fn gripper_takes_an_aligned_cube() {
 fn gripper_misses_a_misaligned_cube_and_its_jaws_hit_it() {
     let (a, events) = grip(30.0, None);
     assert_eq!(a.held(), None);
-    assert!(events.iter().any(|e| matches!(e, ArmEvent::Collision { ids, .. } if ids == &vec![1])), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, ArmEvent::Collision { ids, .. } if ids == &vec![1])),
+        "{events:?}"
+    );
 }
 
 #[test]
@@ -328,7 +419,12 @@ fn gripper_jaws_blocked_by_a_neighbour() {
     // comes down on it.
     let (a, events) = grip(0.0, Some([210.5, 0.0]));
     assert_eq!(a.held(), None, "{events:?}");
-    assert!(events.iter().any(|e| matches!(e, ArmEvent::Collision { ids, .. } if ids == &vec![2])), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, ArmEvent::Collision { ids, .. } if ids == &vec![2])),
+        "{events:?}"
+    );
     assert!(
         events.iter().any(|e| matches!(e, ArmEvent::Missed { miss: tool::Miss::Blocked { id: 1, by }, .. } if by == &vec![2])),
         "{events:?}"
@@ -341,7 +437,10 @@ fn pressing_into_the_stack_is_a_collision() {
     w.cubes[1].pose.translation.vector.z = 15.0;
     let mut a = Arm::new(ArmConfig {
         tool: ToolKind::SuctionCup,
-        geometry: ToolGeometry { push_aside: true, ..ToolGeometry::default() },
+        geometry: ToolGeometry {
+            push_aside: true,
+            ..ToolGeometry::default()
+        },
         ..ArmConfig::default()
     });
     send(&mut a, &mut w, Command::QueueStart);
@@ -359,8 +458,16 @@ fn pressing_into_the_stack_is_a_collision() {
         .flatten()
         .collect();
     assert!(collided.contains(&1) && collided.contains(&2), "{events:?}");
-    assert!(w.cubes[1].centre().y > 8.4, "cube 2 pushed aside: {:?}", w.cubes[1].centre());
-    assert_eq!(w.cubes[0].centre().xy(), nalgebra::Point2::new(200.0, 0.0), "cube 1 is pressed, not pushed");
+    assert!(
+        w.cubes[1].centre().y > 8.4,
+        "cube 2 pushed aside: {:?}",
+        w.cubes[1].centre()
+    );
+    assert_eq!(
+        w.cubes[0].centre().xy(),
+        nalgebra::Point2::new(200.0, 0.0),
+        "cube 1 is pressed, not pushed"
+    );
 }
 
 #[test]

@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use crate::world::{Cube, Place, World};
 
 /// Which end effector is mounted. The Magician carries one at a time.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ToolKind {
     SuctionCup,
@@ -14,8 +14,7 @@ pub enum ToolKind {
 }
 
 /// Tool geometry and grasp tolerances.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ToolGeometry {
     /// The cup takes a workpiece whose top-face centre is within this of
     /// the cup centre, horizontally.
@@ -85,11 +84,26 @@ pub fn top_face(cube: &Cube) -> (Vector3<f64>, Point3<f64>) {
 pub enum Miss {
     /// Nothing under or between the tool.
     NothingThere,
-    OffCentre { id: u32, offset_mm: f64 },
-    Tilted { id: u32, tilt_deg: f64 },
-    Misaligned { id: u32, angle_deg: f64 },
-    TooWide { id: u32, width_mm: f64 },
-    Blocked { id: u32, by: Vec<u32> },
+    OffCentre {
+        id: u32,
+        offset_mm: f64,
+    },
+    Tilted {
+        id: u32,
+        tilt_deg: f64,
+    },
+    Misaligned {
+        id: u32,
+        angle_deg: f64,
+    },
+    TooWide {
+        id: u32,
+        width_mm: f64,
+    },
+    Blocked {
+        id: u32,
+        by: Vec<u32>,
+    },
 }
 
 /// The workpiece the suction cup takes at `tool`, or why it takes none.
@@ -106,9 +120,15 @@ pub fn suction_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
         let offset = (tip.xy() - face.xy()).norm();
         let tilt = normal.z.clamp(-1.0, 1.0).acos().to_degrees();
         if offset > g.suction_radius_mm {
-            best = Err(Miss::OffCentre { id: cube.id, offset_mm: offset });
+            best = Err(Miss::OffCentre {
+                id: cube.id,
+                offset_mm: offset,
+            });
         } else if tilt > g.max_tilt_deg {
-            best = Err(Miss::Tilted { id: cube.id, tilt_deg: tilt });
+            best = Err(Miss::Tilted {
+                id: cube.id,
+                tilt_deg: tilt,
+            });
         } else {
             return Ok(cube.id);
         }
@@ -128,14 +148,19 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
     let between = world.in_bin().find(|c| {
         let (_, top) = top_face(c);
         let bottom_z = 2.0 * c.centre().z - top.z;
-        (c.centre().xy() - tip.xy()).norm() <= g.jaw_centre_tolerance_mm && tip.z < top.z && tip.z > bottom_z - g.contact_mm
+        (c.centre().xy() - tip.xy()).norm() <= g.jaw_centre_tolerance_mm
+            && tip.z < top.z
+            && tip.z > bottom_z - g.contact_mm
     });
     let Some(cube) = between else {
         return Err(Miss::NothingThere);
     };
     let tilt = cube.tilt_deg();
     if tilt > g.max_tilt_deg {
-        return Err(Miss::Tilted { id: cube.id, tilt_deg: tilt });
+        return Err(Miss::Tilted {
+            id: cube.id,
+            tilt_deg: tilt,
+        });
     }
     // The side faces: the two cube axes that are most horizontal.
     let (top_axis, _) = (0..3)
@@ -146,7 +171,12 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
         .filter(|&i| i != top_axis)
         .map(|i| {
             let n = cube.pose.rotation * Vector3::ith(i, 1.0);
-            let cos = n.xy().normalize().dot(&closing.xy().normalize()).abs().clamp(0.0, 1.0);
+            let cos = n
+                .xy()
+                .normalize()
+                .dot(&closing.xy().normalize())
+                .abs()
+                .clamp(0.0, 1.0);
             (i, cos.acos().to_degrees())
         })
         .min_by(|a, b| a.1.total_cmp(&b.1));
@@ -154,18 +184,26 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
         return Err(Miss::NothingThere);
     };
     if angle > g.jaw_angle_tolerance_deg {
-        return Err(Miss::Misaligned { id: cube.id, angle_deg: angle });
+        return Err(Miss::Misaligned {
+            id: cube.id,
+            angle_deg: angle,
+        });
     }
     let width = cube.size_mm[axis];
     if width > g.jaw_open_mm {
-        return Err(Miss::TooWide { id: cube.id, width_mm: width });
+        return Err(Miss::TooWide {
+            id: cube.id,
+            width_mm: width,
+        });
     }
     // The jaws sweep from open to the faces; anything in that space blocks.
     let mut by: Vec<u32> = Vec::new();
     for step in 0..=4 {
         let gap = g.jaw_open_mm + (width - g.jaw_open_mm) * step as f64 / 4.0;
         for other in world.in_bin().filter(|o| o.id != cube.id) {
-            if !by.contains(&other.id) && jaw_points(tool, gap, g).any(|p| inside(other, &p, g.contact_mm)) {
+            if !by.contains(&other.id)
+                && jaw_points(tool, gap, g).any(|p| inside(other, &p, g.contact_mm))
+            {
                 by.push(other.id);
             }
         }
@@ -178,7 +216,11 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
 }
 
 /// Sample points filling both jaws when they stand `gap` apart.
-pub fn jaw_points<'a>(tool: &'a Isometry3<f64>, gap: f64, g: &'a ToolGeometry) -> impl Iterator<Item = Point3<f64>> + 'a {
+pub fn jaw_points<'a>(
+    tool: &'a Isometry3<f64>,
+    gap: f64,
+    g: &'a ToolGeometry,
+) -> impl Iterator<Item = Point3<f64>> + 'a {
     let half_t = g.jaw_thickness_mm / 2.0;
     let centre = gap / 2.0 + half_t;
     let heights = (g.body_length_mm / 1.5).ceil() as usize;
@@ -186,21 +228,28 @@ pub fn jaw_points<'a>(tool: &'a Isometry3<f64>, gap: f64, g: &'a ToolGeometry) -
         (0..=heights).flat_map(move |k| {
             let z = g.body_length_mm * k as f64 / heights as f64;
             [-half_t, 0.0, half_t].into_iter().flat_map(move |dx| {
-                [-0.5, 0.0, 0.5].into_iter().map(move |fy| {
-                    tool * Point3::new(side * (centre + dx), fy * g.jaw_width_mm, z)
-                })
+                [-0.5, 0.0, 0.5]
+                    .into_iter()
+                    .map(move |fy| tool * Point3::new(side * (centre + dx), fy * g.jaw_width_mm, z))
             })
         })
     })
 }
 
 /// Sample points filling the suction cup and its nozzle.
-pub fn cup_points<'a>(tool: &'a Isometry3<f64>, g: &'a ToolGeometry) -> impl Iterator<Item = Point3<f64>> + 'a {
+pub fn cup_points<'a>(
+    tool: &'a Isometry3<f64>,
+    g: &'a ToolGeometry,
+) -> impl Iterator<Item = Point3<f64>> + 'a {
     let heights = (g.body_length_mm / 1.5).ceil() as usize;
     (0..=heights).flat_map(move |k| {
         let z = g.body_length_mm * k as f64 / heights as f64;
         (0..9).map(move |a| {
-            let (radius, angle) = if a == 0 { (0.0, 0.0) } else { (g.cup_radius_mm, a as f64 * std::f64::consts::FRAC_PI_4) };
+            let (radius, angle) = if a == 0 {
+                (0.0, 0.0)
+            } else {
+                (g.cup_radius_mm, a as f64 * std::f64::consts::FRAC_PI_4)
+            };
             tool * Point3::new(radius * angle.cos(), radius * angle.sin(), z)
         })
     })
@@ -227,14 +276,22 @@ pub fn settle(world: &mut World, id: u32) {
         .filter(|c| c.id != id && c.place != Place::Held)
         .filter(|c| {
             let (clo, chi) = xy_extent(c);
-            clo.x < hi.x && chi.x > lo.x && clo.y < hi.y && chi.y > lo.y && chi.z <= dropped.centre().z
+            clo.x < hi.x
+                && chi.x > lo.x
+                && clo.y < hi.y
+                && chi.y > lo.y
+                && chi.z <= dropped.centre().z
         })
         .map(|c| xy_extent(c).1.z)
         .fold(0.0, f64::max);
     let cube = &mut world.cubes[index];
     cube.pose.translation.vector.z = support + half_height;
     let c = cube.centre();
-    cube.place = if world.tray.contains_xy(c.x, c.y) { Place::Tray } else { Place::Bin };
+    cube.place = if world.tray.contains_xy(c.x, c.y) {
+        Place::Tray
+    } else {
+        Place::Bin
+    };
 }
 
 /// The axis-aligned bounds of a cube.

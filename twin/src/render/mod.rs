@@ -69,8 +69,14 @@ impl Default for RenderConfig {
     fn default() -> Self {
         RenderConfig {
             lights: vec![
-                Light { offset_mm: [-150.0, 120.0, 450.0], intensity: 0.75 },
-                Light { offset_mm: [160.0, -90.0, 380.0], intensity: 0.35 },
+                Light {
+                    offset_mm: [-150.0, 120.0, 450.0],
+                    intensity: 0.75,
+                },
+                Light {
+                    offset_mm: [160.0, -90.0, 380.0],
+                    intensity: 0.35,
+                },
             ],
             ambient: 0.2,
             exposure: 1.0,
@@ -99,7 +105,10 @@ impl ArmOccluder {
     fn boxes(&self) -> [OrientedBox; 2] {
         let tip = self.tool.translation.vector;
         let tool = OrientedBox {
-            pose: Isometry3::from_parts(Translation3::new(tip.x, tip.y, tip.z + 35.0), self.tool.rotation),
+            pose: Isometry3::from_parts(
+                Translation3::new(tip.x, tip.y, tip.z + 35.0),
+                self.tool.rotation,
+            ),
             half: Vector3::new(8.0, 8.0, 35.0),
         };
         let heading = tip.y.atan2(tip.x);
@@ -135,7 +144,11 @@ pub struct Truth {
 impl Truth {
     pub fn new(width: usize, height: usize) -> Self {
         let n = width * height;
-        Truth { depth: vec![0.0; n], instance: vec![0; n], top_face: vec![0; n] }
+        Truth {
+            depth: vec![0.0; n],
+            instance: vec![0; n],
+            top_face: vec![0; n],
+        }
     }
 }
 
@@ -216,7 +229,9 @@ impl Renderer {
 
     /// Project a world point (z above the stage) into a camera's image.
     pub fn project(&self, eye: Eye, world: &World, p: &Point3<f64>) -> Option<Point2<f64>> {
-        let cam = self.world_from_camera(eye, world).inverse_transform_point(p);
+        let cam = self
+            .world_from_camera(eye, world)
+            .inverse_transform_point(p);
         self.camera(eye).project(&cam)
     }
 
@@ -234,9 +249,16 @@ impl Renderer {
     ) -> Coverage {
         let cam = self.camera(eye);
         let (w, h) = (cam.width as usize, cam.height as usize);
-        assert_eq!(image.len(), w * h, "image buffer must be width x height bytes");
+        assert_eq!(
+            image.len(),
+            w * h,
+            "image buffer must be width x height bytes"
+        );
         let view = View::new(self, eye, world, arm);
-        let zero = || Coverage { visible: vec![0; world.cubes.len()], footprint: vec![0; world.cubes.len()] };
+        let zero = || Coverage {
+            visible: vec![0; world.cubes.len()],
+            footprint: vec![0; world.cubes.len()],
+        };
         let coverage = match truth {
             Some(t) => {
                 assert_eq!(t.depth.len(), w * h, "truth buffers must be width x height");
@@ -322,6 +344,85 @@ struct LightView {
     power: f32,
     /// Stage-plane rectangle [x0, x1, y0, y1] of each solid's shadow.
     shadow_rects: Vec<[f32; 4]>,
+    /// Which solids' shadow rectangles cover each 2 mm cell of the stage.
+    grid: ShadowGrid,
+}
+
+/// A coarse index of shadow rectangles: a bit per solid (the first 64;
+/// any further ones are always tested) for every cell of the stage plane.
+struct ShadowGrid {
+    origin: [f32; 2],
+    size: [usize; 2],
+    cells: Vec<u64>,
+    /// Solids tested wherever the point is: unbounded shadows and any
+    /// beyond the 64th.
+    always: u64,
+    overflow: bool,
+}
+
+const SHADOW_CELL_MM: f32 = 2.0;
+
+impl ShadowGrid {
+    fn new(rects: &[[f32; 4]]) -> Self {
+        let bounded =
+            |r: &[f32; 4]| r[0] > f32::MIN && r[1] < f32::MAX && r[2] > f32::MIN && r[3] < f32::MAX;
+        let mut lo = [f32::MAX, f32::MAX];
+        let mut hi = [f32::MIN, f32::MIN];
+        for r in rects.iter().take(64).filter(|r| bounded(r)) {
+            lo = [lo[0].min(r[0]), lo[1].min(r[2])];
+            hi = [hi[0].max(r[1]), hi[1].max(r[3])];
+        }
+        let cells_along =
+            |a: usize| ((hi[a] - lo[a]) / SHADOW_CELL_MM).ceil().clamp(0.0, 4096.0) as usize + 1;
+        let size = if lo[0] <= hi[0] {
+            [cells_along(0), cells_along(1)]
+        } else {
+            [0, 0]
+        };
+        let mut grid = ShadowGrid {
+            origin: lo,
+            size,
+            cells: vec![0; size[0] * size[1]],
+            always: 0,
+            overflow: rects.len() > 64,
+        };
+        for (i, r) in rects.iter().enumerate().take(64) {
+            if !bounded(r) {
+                grid.always |= 1 << i;
+                continue;
+            }
+            let (x0, y0) = grid.cell(r[0], r[2]);
+            let (x1, y1) = grid.cell(r[1], r[3]);
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    grid.cells[y * size[0] + x] |= 1 << i;
+                }
+            }
+        }
+        grid
+    }
+
+    /// The cell of a point, clamped to the grid.
+    fn cell(&self, x: f32, y: f32) -> (usize, usize) {
+        let c = |v: f32, a: usize| {
+            (((v - self.origin[a]) / SHADOW_CELL_MM).max(0.0) as usize).min(self.size[a] - 1)
+        };
+        (c(x, 0), c(y, 1))
+    }
+
+    /// The solids whose shadow may cover (x, y).
+    fn candidates(&self, x: f32, y: f32) -> u64 {
+        let inside = self.size[0] > 0
+            && x >= self.origin[0]
+            && y >= self.origin[1]
+            && x < self.origin[0] + self.size[0] as f32 * SHADOW_CELL_MM
+            && y < self.origin[1] + self.size[1] as f32 * SHADOW_CELL_MM;
+        if !inside {
+            return self.always;
+        }
+        let (cx, cy) = self.cell(x, y);
+        self.cells[cy * self.size[0] + cx] | self.always
+    }
 }
 
 impl<'a> View<'a> {
@@ -389,8 +490,15 @@ impl<'a> View<'a> {
             .iter()
             .map(|l| {
                 let pos = centre + Vector3::from(l.offset_mm).cast();
-                let shadow_rects = solids.iter().map(|s| shadow_rect(s, &pos)).collect();
-                LightView { pos, power: l.intensity * pos.metric_distance(&centre).powi(2), shadow_rects }
+                let shadow_rects: Vec<[f32; 4]> =
+                    solids.iter().map(|s| shadow_rect(s, &pos)).collect();
+                let grid = ShadowGrid::new(&shadow_rects);
+                LightView {
+                    pos,
+                    power: l.intensity * pos.metric_distance(&centre).powi(2),
+                    shadow_rects,
+                    grid,
+                }
             })
             .collect();
         View {
@@ -411,8 +519,9 @@ impl<'a> View<'a> {
 
     fn row(&self, y: usize, img: &mut [u8], mut truth: Option<RowTruth>, cov: &mut Coverage) {
         let yi = y as i32;
-        let candidates: Vec<usize> =
-            (0..self.solids.len()).filter(|&i| self.rects[i][2] <= yi && yi < self.rects[i][3]).collect();
+        let candidates: Vec<usize> = (0..self.solids.len())
+            .filter(|&i| self.rects[i][2] <= yi && yi < self.rects[i][3])
+            .collect();
         let rays = &self.rays[y * self.width..(y + 1) * self.width];
         for (x, ray) in rays.iter().enumerate() {
             let xi = x as i32;
@@ -432,7 +541,11 @@ impl<'a> View<'a> {
                     }
                 }
             }
-            let stage_t = if d.z < 0.0 { -self.origin.z / d.z } else { f32::INFINITY };
+            let stage_t = if d.z < 0.0 {
+                -self.origin.z / d.z
+            } else {
+                f32::INFINITY
+            };
             let (radiance, depth, id, top) = match best {
                 Some((i, hit)) if hit.t < stage_t => {
                     let p = self.origin + d * hit.t;
@@ -448,7 +561,10 @@ impl<'a> View<'a> {
                 }
                 _ => (0.0, f32::INFINITY, 0, false),
             };
-            img[x] = (self.config.exposure * radiance).clamp(0.0, 1.0).sqrt().mul_add(255.0, 0.5) as u8;
+            img[x] = (self.config.exposure * radiance)
+                .clamp(0.0, 1.0)
+                .sqrt()
+                .mul_add(255.0, 0.5) as u8;
             if let Some(t) = truth.as_mut() {
                 t.depth[x] = depth;
                 t.inst[x] = id;
@@ -471,7 +587,11 @@ impl<'a> View<'a> {
             None if s.material == Material::Arm => (0.55, 0, false),
             None => {
                 let m = self.lattice.mottle(p.x * 0.2 + 13.0, (p.y + p.z) * 0.2);
-                (self.config.bin_albedo * (1.0 + self.config.texture_contrast * m), 0, false)
+                (
+                    self.config.bin_albedo * (1.0 + self.config.texture_contrast * m),
+                    0,
+                    false,
+                )
             }
         };
         let n = s.rot * normal;
@@ -488,11 +608,13 @@ impl<'a> View<'a> {
         let albedo = if inside {
             // Moulded plastic: a faint mottle and a fine grain.
             let grain = tex.noise(p.x * 3.0 + 101.0, p.y * 3.0 + 33.0) - 0.5;
-            self.config.bin_albedo * (1.0 + c * tex.mottle(p.x * 0.15 + 5.0, p.y * 0.15 + 9.0) + 0.3 * c * grain)
+            self.config.bin_albedo
+                * (1.0 + c * tex.mottle(p.x * 0.15 + 5.0, p.y * 0.15 + 9.0) + 0.3 * c * grain)
         } else {
             // A wooden table: streaks along x, knots across.
             let streak = tex.mottle(p.x * 0.02 + 150.0, p.y * 0.6);
-            self.config.stage_albedo * (1.0 + c * (1.5 * streak + 0.5 * tex.mottle(p.x * 0.1, p.y * 0.1 + 60.0)))
+            self.config.stage_albedo
+                * (1.0 + c * (1.5 * streak + 0.5 * tex.mottle(p.x * 0.1, p.y * 0.1 + 60.0)))
         };
         albedo * self.irradiance(p, &Vector3::z(), None)
     }
@@ -512,36 +634,65 @@ impl<'a> View<'a> {
         e
     }
 
-    fn shadowed(&self, p: &Vector3<f32>, to_light: &Vector3<f32>, light: &LightView, own: Option<usize>) -> bool {
+    fn shadowed(
+        &self,
+        p: &Vector3<f32>,
+        to_light: &Vector3<f32>,
+        light: &LightView,
+        own: Option<usize>,
+    ) -> bool {
         // The line from the light through p meets the stage at q.
         let s = light.pos.z / (light.pos.z - p.z).max(1e-3);
         let q = light.pos - to_light * s;
         let origin = p + to_light * 1e-4;
-        light.shadow_rects.iter().enumerate().any(|(i, r)| {
+        let blocks = |i: usize| {
+            let r = &light.shadow_rects[i];
             Some(i) != own
                 && q.x >= r[0]
                 && q.x <= r[1]
                 && q.y >= r[2]
                 && q.y <= r[3]
-                && self.solids[i].hit(&origin, to_light, 0.0).is_some_and(|h| h.t < 1.0)
-        })
+                && self.solids[i]
+                    .hit(&origin, to_light, 0.0)
+                    .is_some_and(|h| h.t < 1.0)
+        };
+        let mut bits = light.grid.candidates(q.x, q.y);
+        while bits != 0 {
+            let i = bits.trailing_zeros() as usize;
+            if blocks(i) {
+                return true;
+            }
+            bits &= bits - 1;
+        }
+        light.grid.overflow && (64..light.shadow_rects.len()).any(blocks)
     }
 }
 
 /// Albedo and shading normal (local) of a point on a cube.
-fn cube_surface(tex: &Lattice, look: &CubeLook, s: &Solid, face: Face, local: &Vector3<f32>) -> (f32, Vector3<f32>) {
+fn cube_surface(
+    tex: &Lattice,
+    look: &CubeLook,
+    s: &Solid,
+    face: Face,
+    local: &Vector3<f32>,
+) -> (f32, Vector3<f32>) {
     let normal = s.local_normal(face);
     // Face coordinates: the two local axes across the face.
     let axis = usize::from(face / 2).min(2);
     let (u_axis, v_axis) = ((axis + 1) % 3, (axis + 2) % 3);
     let (u, v) = (local[u_axis], local[v_axis]);
     // Each cube and face has its own patch of the texture.
-    let seed = look.seed.wrapping_add(u32::from(face).wrapping_mul(0x9e37_79b1));
+    let seed = look
+        .seed
+        .wrapping_add(u32::from(face).wrapping_mul(0x9e37_79b1));
     let (ou, ov) = ((seed & 0xff) as f32, ((seed >> 8) & 0xff) as f32);
     let mut albedo = look.albedo * (1.0 + 0.12 * tex.mottle(u * 1.5 + ou, v * 1.5 + ov));
     if face == CHIP_FACE {
         // Broken material is rougher and lighter than the moulded skin.
-        return (albedo * (1.15 + 0.3 * (tex.noise(u * 8.0 + ov, v * 8.0 + ou) - 0.5)), normal);
+        return (
+            albedo * (1.15 + 0.3 * (tex.noise(u * 8.0 + ov, v * 8.0 + ou) - 0.5)),
+            normal,
+        );
     }
     // Edges are slightly rounded: they turn away from the light.
     let edge_dist = (s.half[u_axis] - u.abs()).min(s.half[v_axis] - v.abs());
@@ -593,7 +744,12 @@ fn pixel_rect(s: &Solid, cam: &Camera, world_from_cam: &Isometry3<f64>) -> [i32;
     }
     const MARGIN: f64 = 3.0;
     let clamp = |v: f64, hi: i32| (v as i32).clamp(0, hi);
-    [clamp(x0 - MARGIN, w), clamp(x1 + MARGIN + 1.0, w), clamp(y0 - MARGIN, h), clamp(y1 + MARGIN + 1.0, h)]
+    [
+        clamp(x0 - MARGIN, w),
+        clamp(x1 + MARGIN + 1.0, w),
+        clamp(y0 - MARGIN, h),
+        clamp(y1 + MARGIN + 1.0, h),
+    ]
 }
 
 /// Where a solid's shadow from a point light falls on the stage plane, as a
@@ -614,23 +770,28 @@ fn shadow_rect(s: &Solid, light: &Vector3<f32>) -> [f32; 4] {
 /// Separable Gaussian blur in place, rows then columns.
 fn blur(image: &mut [u8], w: usize, sigma: f32) {
     let radius = (2.5 * sigma).ceil() as isize;
-    let kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let kernel: Vec<f32> = (-radius..=radius)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let sum: f32 = kernel.iter().sum();
     let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
     let h = image.len() / w;
     let mut tmp = vec![0f32; image.len()];
-    tmp.par_chunks_mut(w).zip(image.par_chunks(w)).for_each(|(out, row)| {
-        for (x, o) in out.iter_mut().enumerate() {
-            *o = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, wt)| {
-                    let xs = (x as isize + k as isize - radius).clamp(0, w as isize - 1) as usize;
-                    wt * f32::from(row[xs])
-                })
-                .sum();
-        }
-    });
+    tmp.par_chunks_mut(w)
+        .zip(image.par_chunks(w))
+        .for_each(|(out, row)| {
+            for (x, o) in out.iter_mut().enumerate() {
+                *o = kernel
+                    .iter()
+                    .enumerate()
+                    .map(|(k, wt)| {
+                        let xs =
+                            (x as isize + k as isize - radius).clamp(0, w as isize - 1) as usize;
+                        wt * f32::from(row[xs])
+                    })
+                    .sum();
+            }
+        });
     image.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, o) in row.iter_mut().enumerate() {
             let v: f32 = kernel
@@ -647,13 +808,14 @@ fn blur(image: &mut [u8], w: usize, sigma: f32) {
 }
 
 /// Read noise plus shot noise, approximately Gaussian (a sum of three
-/// uniform hashes), different for every pixel, eye and seed.
+/// uniform variates), different for every pixel, eye and seed.
 fn add_noise(image: &mut [u8], w: usize, sigma: f32, seed: u64, eye: Eye) {
     let s = (seed as u32) ^ ((seed >> 32) as u32).rotate_left(7) ^ (eye as u32 * 0x6a09_e667);
     image.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, v) in row.iter_mut().enumerate() {
+            // Three 10-bit uniforms from one hash.
             let h = hash3(x as u32, y as u32, s);
-            let g = unit(h) + unit(hash3(h, 1, s)) + unit(hash3(h, 2, s)) - 1.5;
+            let g = ((h & 1023) + ((h >> 10) & 1023) + ((h >> 20) & 1023)) as f32 / 1024.0 - 1.5;
             let level = f32::from(*v);
             let sd = sigma * (0.4 + 0.6 * level / 128.0).sqrt();
             *v = (level + 2.0 * g * sd).round().clamp(0.0, 255.0) as u8;

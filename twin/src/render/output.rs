@@ -17,7 +17,10 @@ pub struct OutputError {
 }
 
 fn out_err(path: &Path, e: impl std::fmt::Display) -> OutputError {
-    OutputError { path: path.display().to_string(), message: e.to_string() }
+    OutputError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 /// `truth.json`: what the rendered pair shows.
@@ -88,7 +91,11 @@ impl TruthFile {
                 let q = cube.pose.rotation;
                 // The top face's in-plane edge direction, folded into 0..90.
                 let edge = q * Vector3::x();
-                let edge = if edge.cross(&normal).norm() < 0.5 { q * Vector3::y() } else { edge };
+                let edge = if edge.cross(&normal).norm() < 0.5 {
+                    q * Vector3::y()
+                } else {
+                    edge
+                };
                 CubeTruth {
                     id: cube.id,
                     edge_mm: cube.edge_mm(),
@@ -140,7 +147,12 @@ pub struct RenderedPair {
 }
 
 /// Render both views of `world`, with the left view's ground truth.
-pub fn render_pair(renderer: &Renderer, world: &World, arm: Option<&ArmOccluder>, seed: u64) -> RenderedPair {
+pub fn render_pair(
+    renderer: &Renderer,
+    world: &World,
+    arm: Option<&ArmOccluder>,
+    seed: u64,
+) -> RenderedPair {
     let cam = renderer.camera(Eye::Left);
     let (w, h) = (cam.width as usize, cam.height as usize);
     let mut truth = Truth::new(w, h);
@@ -150,20 +162,38 @@ pub fn render_pair(renderer: &Renderer, world: &World, arm: Option<&ArmOccluder>
     let coverage = renderer.render(Eye::Left, world, arm, seed, &mut left, Some(&mut truth));
     renderer.render(Eye::Right, world, arm, seed, &mut right, None);
     let file = TruthFile::new(renderer, world, &coverage, seed);
-    RenderedPair { left, right, truth, file }
+    RenderedPair {
+        left,
+        right,
+        truth,
+        file,
+    }
 }
 
 /// Write `left.png`, `right.png`, `calib.toml`, `truth.json`, `masks.png`
 /// (16-bit cube ids) and `depth.pfm` (left depth, mm) into `dir`.
-pub fn write_pair(dir: &Path, renderer: &Renderer, world: &World, pair: &RenderedPair) -> Result<(), OutputError> {
+pub fn write_pair(
+    dir: &Path,
+    renderer: &Renderer,
+    world: &World,
+    pair: &RenderedPair,
+) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(|e| out_err(dir, e))?;
     let (lc, rc) = (renderer.camera(Eye::Left), renderer.camera(Eye::Right));
     save_gray8(&dir.join("left.png"), lc.width, lc.height, &pair.left)?;
     save_gray8(&dir.join("right.png"), rc.width, rc.height, &pair.right)?;
-    save_gray16(&dir.join("masks.png"), lc.width, lc.height, &pair.truth.instance)?;
+    save_gray16(
+        &dir.join("masks.png"),
+        lc.width,
+        lc.height,
+        &pair.truth.instance,
+    )?;
     let depth = dir.join("depth.pfm");
-    std::fs::write(&depth, pfm::encode(lc.width as usize, lc.height as usize, &pair.truth.depth))
-        .map_err(|e| out_err(&depth, e))?;
+    std::fs::write(
+        &depth,
+        pfm::encode(lc.width as usize, lc.height as usize, &pair.truth.depth),
+    )
+    .map_err(|e| out_err(&depth, e))?;
     let mut rig = renderer.rig().clone();
     rig.stage_z_mm = world.stage_z_mm;
     let calib = dir.join("calib.toml");
@@ -174,7 +204,8 @@ pub fn write_pair(dir: &Path, renderer: &Renderer, world: &World, pair: &Rendere
 }
 
 pub fn save_gray8(path: &Path, width: u32, height: u32, data: &[u8]) -> Result<(), OutputError> {
-    image::save_buffer(path, data, width, height, image::ExtendedColorType::L8).map_err(|e| out_err(path, e))
+    image::save_buffer(path, data, width, height, image::ExtendedColorType::L8)
+        .map_err(|e| out_err(path, e))
 }
 
 pub fn save_gray16(path: &Path, width: u32, height: u32, data: &[u16]) -> Result<(), OutputError> {

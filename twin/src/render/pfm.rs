@@ -5,7 +5,11 @@
 
 /// The PFM file of a one-channel image stored top row first.
 pub fn encode(width: usize, height: usize, data: &[f32]) -> Vec<u8> {
-    assert_eq!(data.len(), width * height, "PFM data must be width x height");
+    assert_eq!(
+        data.len(),
+        width * height,
+        "PFM data must be width x height"
+    );
     let mut bytes = format!("Pf\n{width} {height}\n-1.0\n").into_bytes();
     bytes.reserve(data.len() * 4);
     for row in data.chunks(width.max(1)).rev() {

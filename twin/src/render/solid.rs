@@ -14,7 +14,9 @@ pub const CHIP_FACE: Face = 6;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Material {
     /// `world.cubes[index]`.
-    Cube { index: usize },
+    Cube {
+        index: usize,
+    },
     BinWall,
     Arm,
 }
@@ -67,7 +69,7 @@ impl Solid {
         match (face, self.chip) {
             (CHIP_FACE, Some((n, _))) => n,
             _ => {
-                let sign = if face % 2 == 0 { -1.0 } else { 1.0 };
+                let sign = if face.is_multiple_of(2) { -1.0 } else { 1.0 };
                 Vector3::ith(usize::from(face / 2), sign)
             }
         }
@@ -82,8 +84,11 @@ impl Solid {
             let inv = 1.0 / ld[i];
             let t0 = (-self.half[i] - lo[i]) * inv;
             let t1 = (self.half[i] - lo[i]) * inv;
-            let (near, far, near_face) =
-                if t0 < t1 { (t0, t1, 2 * i as u8) } else { (t1, t0, 2 * i as u8 + 1) };
+            let (near, far, near_face) = if t0 < t1 {
+                (t0, t1, 2 * i as u8)
+            } else {
+                (t1, t0, 2 * i as u8 + 1)
+            };
             // A ray parallel to a slab outside it gives NaN or equal infinities.
             if near.is_nan() || far.is_nan() {
                 if lo[i].abs() > self.half[i] {
@@ -117,7 +122,11 @@ impl Solid {
     pub fn corners(&self) -> [Vector3<f32>; 8] {
         std::array::from_fn(|i| {
             let sign = |bit: usize| if i & (1 << bit) == 0 { -1.0 } else { 1.0 };
-            let local = Vector3::new(sign(0) * self.half.x, sign(1) * self.half.y, sign(2) * self.half.z);
+            let local = Vector3::new(
+                sign(0) * self.half.x,
+                sign(1) * self.half.y,
+                sign(2) * self.half.z,
+            );
             self.rot * local + self.centre
         })
     }
@@ -129,26 +138,45 @@ mod tests {
     use nalgebra::Isometry3;
 
     fn cube() -> Solid {
-        let b = OrientedBox { pose: Isometry3::translation(0.0, 0.0, 5.0), half: Vector3::repeat(5.0) };
+        let b = OrientedBox {
+            pose: Isometry3::translation(0.0, 0.0, 5.0),
+            half: Vector3::repeat(5.0),
+        };
         Solid::new(&b, Material::BinWall)
     }
 
     #[test]
     fn a_ray_from_above_enters_the_top_face() {
-        let hit = cube().hit(&Vector3::new(1.0, 2.0, 100.0), &Vector3::new(0.0, 0.0, -1.0), 0.0).unwrap();
+        let hit = cube()
+            .hit(
+                &Vector3::new(1.0, 2.0, 100.0),
+                &Vector3::new(0.0, 0.0, -1.0),
+                0.0,
+            )
+            .unwrap();
         assert_eq!(hit.face, 5);
         assert!((hit.t - 90.0).abs() < 1e-4);
-        assert!(cube().hit(&Vector3::new(6.0, 0.0, 100.0), &Vector3::new(0.0, 0.0, -1.0), 0.0).is_none());
+        assert!(cube()
+            .hit(
+                &Vector3::new(6.0, 0.0, 100.0),
+                &Vector3::new(0.0, 0.0, -1.0),
+                0.0
+            )
+            .is_none());
     }
 
     #[test]
     fn a_chipped_corner_is_cut_away() {
         let chipped = cube().with_chip(3.0);
         let down = Vector3::new(0.0, 0.0, -1.0);
-        let corner = chipped.hit(&Vector3::new(4.9, 4.9, 100.0), &down, 0.0).unwrap();
+        let corner = chipped
+            .hit(&Vector3::new(4.9, 4.9, 100.0), &down, 0.0)
+            .unwrap();
         assert_eq!(corner.face, CHIP_FACE);
         assert!(corner.t > 90.0);
-        let middle = chipped.hit(&Vector3::new(0.0, 0.0, 100.0), &down, 0.0).unwrap();
+        let middle = chipped
+            .hit(&Vector3::new(0.0, 0.0, 100.0), &down, 0.0)
+            .unwrap();
         assert_eq!(middle.face, 5);
     }
 }

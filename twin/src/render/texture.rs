@@ -5,7 +5,8 @@
 /// A well-mixed 32-bit hash of three integers (a variant of the lowbias32
 /// integer hash).
 pub fn hash3(a: u32, b: u32, c: u32) -> u32 {
-    let mut h = a.wrapping_mul(0x9e37_79b1) ^ b.wrapping_mul(0x85eb_ca77) ^ c.wrapping_mul(0xc2b2_ae3d);
+    let mut h =
+        a.wrapping_mul(0x9e37_79b1) ^ b.wrapping_mul(0x85eb_ca77) ^ c.wrapping_mul(0xc2b2_ae3d);
     h ^= h >> 16;
     h = h.wrapping_mul(0x7feb_352d);
     h ^= h >> 15;
@@ -29,7 +30,9 @@ pub struct Lattice {
 
 impl Lattice {
     pub fn new(seed: u32) -> Self {
-        let values = (0..SIDE * SIDE).map(|i| unit(hash3((i % SIDE) as u32, (i / SIDE) as u32, seed))).collect();
+        let values = (0..SIDE * SIDE)
+            .map(|i| unit(hash3((i % SIDE) as u32, (i / SIDE) as u32, seed)))
+            .collect();
         Lattice { values }
     }
 

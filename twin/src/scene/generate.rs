@@ -40,7 +40,10 @@ pub fn generate(spec: &GenerateSpec, bin: &Bin, existing: &[Cube]) -> Result<Vec
         return Err("edge_mm must be in (0, 100) mm".into());
     }
     if spec.layers == 0 || spec.layers > spec.count.max(1) {
-        return Err(format!("layers must be in 1..={} (count)", spec.count.max(1)));
+        return Err(format!(
+            "layers must be in 1..={} (count)",
+            spec.count.max(1)
+        ));
     }
     if !(0.0..0.2).contains(&spec.size_error) {
         return Err("size_error must be in [0, 0.2)".into());
@@ -52,7 +55,10 @@ pub fn generate(spec: &GenerateSpec, bin: &Bin, existing: &[Cube]) -> Result<Vec
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let mut placed: Vec<Cube> = existing.to_vec();
     let mut made = Vec::new();
-    for (layer_index, n) in layer_counts(spec.count, spec.layers).into_iter().enumerate() {
+    for (layer_index, n) in layer_counts(spec.count, spec.layers)
+        .into_iter()
+        .enumerate()
+    {
         let target_layer = layer_index as u32 + 1;
         for _ in 0..n {
             let id = (placed.len() + 1) as u32;
@@ -81,10 +87,14 @@ pub fn generate(spec: &GenerateSpec, bin: &Bin, existing: &[Cube]) -> Result<Vec
 
 /// Cubes per layer, halving upwards like a heap (10 in 3 layers: 6, 3, 1).
 fn layer_counts(count: u32, layers: u32) -> Vec<u32> {
-    let weights: Vec<f64> = (0..layers).map(|k| 2f64.powi((layers - 1 - k) as i32)).collect();
+    let weights: Vec<f64> = (0..layers)
+        .map(|k| 2f64.powi((layers - 1 - k) as i32))
+        .collect();
     let total: f64 = weights.iter().sum();
-    let mut counts: Vec<u32> =
-        weights.iter().map(|w| ((w / total * count as f64).round() as u32).max(1)).collect();
+    let mut counts: Vec<u32> = weights
+        .iter()
+        .map(|w| ((w / total * count as f64).round() as u32).max(1))
+        .collect();
     // Rounding may miss the count by one or two: settle it on the bottom layer.
     let sum: u32 = counts.iter().sum();
     counts[0] = (counts[0] + count).saturating_sub(sum).max(1);
@@ -107,14 +117,23 @@ fn drop_pose(
         let n_first = layer_counts(spec.count, spec.layers)[0] as f64;
         let radius = edge * (0.8 + 0.8 * n_first.sqrt());
         let [cx, cy] = bin.centre_mm;
-        (cx + rng.random_range(-radius..radius), cy + rng.random_range(-radius..radius))
+        (
+            cx + rng.random_range(-radius..radius),
+            cy + rng.random_range(-radius..radius),
+        )
     } else {
-        let below: Vec<&Cube> = placed.iter().filter(|c| layer(c) == target_layer - 1).collect();
+        let below: Vec<&Cube> = placed
+            .iter()
+            .filter(|c| layer(c) == target_layer - 1)
+            .collect();
         if below.is_empty() {
             return None;
         }
         let base = below[rng.random_range(0..below.len())].centre();
-        (base.x + rng.random_range(-0.6..0.6) * edge, base.y + rng.random_range(-0.6..0.6) * edge)
+        (
+            base.x + rng.random_range(-0.6..0.6) * edge,
+            base.y + rng.random_range(-0.6..0.6) * edge,
+        )
     };
     settle(x, y, yaw, size, placed)
 }
@@ -158,7 +177,9 @@ fn settle(
                     continue;
                 };
                 if b.hypot(cc) > max_slope
-                    || points.iter().any(|(p, h)| a + b * p.x + cc * p.y < h - 1e-9)
+                    || points
+                        .iter()
+                        .any(|(p, h)| a + b * p.x + cc * p.y < h - 1e-9)
                 {
                     continue;
                 }
@@ -239,7 +260,9 @@ fn fits(cube: &Cube, bin: &Bin, placed: &[Cube], target_layer: u32) -> bool {
     inside
         && layer(cube) == target_layer
         && placed.iter().all(|other| {
-            !solid.grown(-tol).overlaps(&OrientedBox::of_cube(other).grown(-tolerance_mm(other)))
+            !solid
+                .grown(-tol)
+                .overlaps(&OrientedBox::of_cube(other).grown(-tolerance_mm(other)))
         })
 }
 
@@ -249,7 +272,14 @@ mod tests {
     use crate::scene::check_contacts;
 
     fn spec(count: u32, layers: u32, seed: u64) -> GenerateSpec {
-        GenerateSpec { count, edge_mm: 10.0, layers, seed, colour: None, size_error: 0.0 }
+        GenerateSpec {
+            count,
+            edge_mm: 10.0,
+            layers,
+            seed,
+            colour: None,
+            size_error: 0.0,
+        }
     }
 
     #[test]
@@ -266,7 +296,10 @@ mod tests {
             let layers: Vec<u32> = cubes.iter().map(layer).collect();
             assert_eq!(layers.iter().filter(|&&l| l == 3).count(), 1, "{layers:?}");
             check_contacts(&cubes, &|_| 1, "gen").unwrap();
-            assert_eq!(cubes, generate(&spec(10, 3, seed), &Bin::default(), &[]).unwrap());
+            assert_eq!(
+                cubes,
+                generate(&spec(10, 3, seed), &Bin::default(), &[]).unwrap()
+            );
         }
     }
 

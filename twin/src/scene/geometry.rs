@@ -15,12 +15,18 @@ pub struct OrientedBox {
 
 impl OrientedBox {
     pub fn of_cube(cube: &Cube) -> Self {
-        OrientedBox { pose: cube.pose, half: cube.size_mm / 2.0 }
+        OrientedBox {
+            pose: cube.pose,
+            half: cube.size_mm / 2.0,
+        }
     }
 
     /// The same box with every half edge changed by `by` mm (negative shrinks).
     pub fn grown(&self, by: f64) -> Self {
-        OrientedBox { pose: self.pose, half: self.half.map(|h| (h + by).max(0.0)) }
+        OrientedBox {
+            pose: self.pose,
+            half: self.half.map(|h| (h + by).max(0.0)),
+        }
     }
 
     pub fn axis(&self, i: usize) -> Vector3<f64> {
@@ -37,12 +43,17 @@ impl OrientedBox {
 
     /// Lowest z of the box.
     pub fn bottom_z(&self) -> f64 {
-        self.corners().iter().map(|c| c.z).fold(f64::INFINITY, f64::min)
+        self.corners()
+            .iter()
+            .map(|c| c.z)
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Half the extent of the box along a unit direction.
     fn radius_along(&self, dir: &Vector3<f64>) -> f64 {
-        (0..3).map(|i| self.half[i] * self.axis(i).dot(dir).abs()).sum()
+        (0..3)
+            .map(|i| self.half[i] * self.axis(i).dot(dir).abs())
+            .sum()
     }
 
     /// Separating-axis test: true when the interiors intersect.
@@ -78,7 +89,11 @@ impl OrientedBox {
                 continue;
             }
             let (t0, t1) = ((-self.half[i] - o[i]) / d[i], (self.half[i] - o[i]) / d[i]);
-            let (near, near_face) = if t0 < t1 { (t0, 2 * i) } else { (t1, 2 * i + 1) };
+            let (near, near_face) = if t0 < t1 {
+                (t0, 2 * i)
+            } else {
+                (t1, 2 * i + 1)
+            };
             if near > t_in {
                 t_in = near;
                 face = near_face;
@@ -91,7 +106,8 @@ impl OrientedBox {
     /// z of the box's upper surface straight above or below (x, y), if any.
     pub fn top_z_at(&self, x: f64, y: f64) -> Option<f64> {
         let origin = Point3::new(x, y, 1e6);
-        self.ray_entry(&origin, &-Vector3::z()).map(|(t, _)| 1e6 - t)
+        self.ray_entry(&origin, &-Vector3::z())
+            .map(|(t, _)| 1e6 - t)
     }
 }
 
@@ -120,7 +136,9 @@ mod tests {
         let b = unit_at(0.0, 0.0, 5.0, 0.3);
         assert!((b.top_z_at(1.0, 1.0).unwrap() - 10.0).abs() < 1e-9);
         assert_eq!(b.top_z_at(9.0, 0.0), None);
-        let (t, face) = b.ray_entry(&Point3::new(0.0, 0.0, 100.0), &-Vector3::z()).unwrap();
+        let (t, face) = b
+            .ray_entry(&Point3::new(0.0, 0.0, 100.0), &-Vector3::z())
+            .unwrap();
         assert!((t - 90.0).abs() < 1e-9);
         assert_eq!(face, 5);
         assert!((b.bottom_z()).abs() < 1e-9);

@@ -49,20 +49,47 @@ pub const DEFAULT_COLOUR: [u8; 3] = [0xc8, 0xb8, 0x9a];
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
-    Parse { path: String, line: usize, message: String },
+    Parse {
+        path: String,
+        line: usize,
+        message: String,
+    },
     #[error("{path}:{line}: {field}: {message}")]
-    Invalid { path: String, line: usize, field: String, message: String },
+    Invalid {
+        path: String,
+        line: usize,
+        field: String,
+        message: String,
+    },
     #[error("{path}:{line}: cube {a} overlaps cube {b} (line {line_b})")]
-    Overlap { path: String, line: usize, a: u32, b: u32, line_b: usize },
+    Overlap {
+        path: String,
+        line: usize,
+        a: u32,
+        b: u32,
+        line_b: usize,
+    },
     #[error(
         "{path}:{line}: cube {cube} floats: its lowest point is {gap_mm:.2} mm above the stage \
          and it touches no cube below it"
     )]
-    Floating { path: String, line: usize, cube: u32, gap_mm: f64 },
+    Floating {
+        path: String,
+        line: usize,
+        cube: u32,
+        gap_mm: f64,
+    },
     #[error("{path}:{line}: generate: {message}")]
-    Generate { path: String, line: usize, message: String },
+    Generate {
+        path: String,
+        line: usize,
+        message: String,
+    },
 }
 
 #[derive(Deserialize)]
@@ -101,8 +128,10 @@ struct CubeSpec {
 /// Read and check a scene file.
 pub fn load(path: &Path) -> Result<World, SceneError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| SceneError::Io { path: shown.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        path: shown.clone(),
+        source,
+    })?;
     parse(&text, &shown)
 }
 
@@ -118,13 +147,13 @@ pub fn parse(text: &str, path: &str) -> Result<World, SceneError> {
     let mut bin = Bin::default();
     if let Some(spec) = &file.bin {
         if let Some(size) = &spec.size_mm {
-            if size.get_ref().iter().any(|&s| !(s > 0.0)) {
+            if size.get_ref().iter().any(|&s| s.is_nan() || s <= 0.0) {
                 return Err(ctx.invalid(size.span().start, "bin.size_mm", "must be positive"));
             }
             bin.size_mm = *size.get_ref();
         }
         if let Some(wall) = &spec.wall_mm {
-            if !(*wall.get_ref() >= 0.0) {
+            if !(0.0..).contains(wall.get_ref()) {
                 return Err(ctx.invalid(wall.span().start, "bin.wall_mm", "must not be negative"));
             }
             bin.wall_mm = *wall.get_ref();
@@ -144,8 +173,13 @@ pub fn parse(text: &str, path: &str) -> Result<World, SceneError> {
     }
     if let Some(spec) = &file.generate {
         let line = ctx.line(spec.span().start);
-        let generated = generate::generate(spec.get_ref(), &bin, &cubes)
-            .map_err(|message| SceneError::Generate { path: path.to_string(), line, message })?;
+        let generated = generate::generate(spec.get_ref(), &bin, &cubes).map_err(|message| {
+            SceneError::Generate {
+                path: path.to_string(),
+                line,
+                message,
+            }
+        })?;
         lines.extend(std::iter::repeat_n(line, generated.len()));
         cubes.extend(generated);
     }
@@ -166,7 +200,10 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn line(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+        self.text[..offset.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
     }
 
     fn invalid(&self, offset: usize, field: &str, message: &str) -> SceneError {
@@ -181,7 +218,11 @@ impl Ctx<'_> {
     fn cube(&self, id: u32, spec: &CubeSpec) -> Result<Cube, SceneError> {
         let edge = *spec.edge_mm.get_ref();
         if !(edge > 0.0 && edge < 100.0) {
-            return Err(self.invalid(spec.edge_mm.span().start, "edge_mm", "must be in (0, 100) mm"));
+            return Err(self.invalid(
+                spec.edge_mm.span().start,
+                "edge_mm",
+                "must be in (0, 100) mm",
+            ));
         }
         let size_error = match &spec.size_error {
             Some(s) if !(0.0..0.2).contains(s.get_ref()) => {
@@ -306,7 +347,9 @@ pub fn check_contacts(
         let supported = cubes.iter().enumerate().any(|(j, other)| {
             j != i
                 && other.centre().z < cube.centre().z
-                && solid[i].grown(tol).overlaps(&solid[j].grown(tolerance_mm(other)))
+                && solid[i]
+                    .grown(tol)
+                    .overlaps(&solid[j].grown(tolerance_mm(other)))
         });
         if !supported {
             return Err(SceneError::Floating {
@@ -362,7 +405,10 @@ centre_mm = [201.0, 41.0, 15.0]
         assert!(err.starts_with("two.toml:8: unknown field `yaw`"), "{err}");
         let text = TWO.replace("\"dent\"", "\"crack\"");
         let err = parse(&text, "two.toml").unwrap_err().to_string();
-        assert!(err.starts_with("two.toml:10: defects: unknown defect"), "{err}");
+        assert!(
+            err.starts_with("two.toml:10: defects: unknown defect"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -382,7 +428,9 @@ centre_mm = [201.0, 41.0, 15.0]
 
     fn layer_counts(world: &World) -> Vec<usize> {
         let top = world.cubes.iter().map(layer).max().unwrap_or(0);
-        (1..=top).map(|l| world.cubes.iter().filter(|c| layer(c) == l).count()).collect()
+        (1..=top)
+            .map(|l| world.cubes.iter().filter(|c| layer(c) == l).count())
+            .collect()
     }
 
     #[test]

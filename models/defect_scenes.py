@@ -1,10 +1,12 @@
-"""TEMPORARY bridge until `pickcell twin dataset` exists: writes random scene
-files (seeded heaps from the twin's generator, and flat layouts of touching
-cubes with black lines, dents and chipped corners), renders each with
-`pickcell twin render`, and collects left.png + masks.png into the COCO
-layout train.py and `pickcell bench segment` read (uncompressed RLE).
+"""The defect set: the case the reference system missed. Writes scene files
+of hand-made 5 mm cubes on the stage, every one with a black line or a dent
+(some with both, some with a chipped corner too), in rows of touching cubes
+and alone; renders each with `pickcell twin render`; and collects left.png
+and masks.png (whole visible cubes) with each cube's defects into COCO for
+`pickcell bench segment --whole-cube-truth` (the annotations of
+`pickcell twin dataset` carry no defects, so this set is made separately).
 
-  $PYTHON models/twin_scenes.py --count 200 --seed 1 --out DIR [--pickcell BIN]
+  $PYTHON models/defect_scenes.py --count 60 --seed 3 --out DIR [--pickcell BIN]
 """
 
 import argparse
@@ -17,26 +19,16 @@ import subprocess
 import cv2
 import numpy as np
 
-COLOURS_10 = ["#d9d4c8", "#c8c2b0", "#e6e1d6", "#9fb4c8", "#b0b0b0"]
 COLOURS_5 = ["#b8925f", "#bf9a66", "#b38c5c", "#a07850", "#c9a877"]
-DEFECTS = ["black-line", "dent", "chipped-corner"]
-
-
-def heap(rng, seed):
-    edge = float(rng.choice([5.0, 10.0]))
-    count = int(rng.integers(3, 16 if edge == 5 else 10))
-    colour = str(rng.choice(COLOURS_5 if edge == 5 else COLOURS_10))
-    err = 0.03 if edge == 5 else 0.0
-    return (f"[generate]\ncount = {count}\nedge_mm = {edge}\nlayers = {int(rng.integers(1, 4))}\n"
-            f"seed = {seed}\ncolour = \"{colour}\"\nsize_error = {err}\n")
+MISSED = ["black-line", "dent"]  # what the reference system missed
 
 
 def flat(rng):
-    """Touching cubes on the stage in rows, many with defects."""
+    """Rows of touching 5 mm cubes on the stage, each with a line or dent."""
     cx, cy = 200.0 + rng.uniform(-30, 30), 50.0 + rng.uniform(-25, 25)
     out = []
     for _ in range(int(rng.integers(1, 4))):
-        edge = float(rng.choice([5.0, 10.0]))
+        edge = 5.0
         yaw = rng.uniform(-45, 45)
         n = int(rng.integers(1, 6))
         gap = rng.uniform(0.05, 1.0)
@@ -45,8 +37,12 @@ def flat(rng):
         for k in range(n):
             d = k * (edge + gap)
             x, y = x0 + d * math.cos(a), y0 + d * math.sin(a)
-            defects = [str(d) for d in DEFECTS if rng.random() < (0.35 if edge == 5 else 0.15)]
-            colour = str(rng.choice(COLOURS_5 if edge == 5 else COLOURS_10))
+            defects = [str(rng.choice(MISSED))]
+            if rng.random() < 0.3:
+                defects = list(MISSED)
+            if rng.random() < 0.2:
+                defects.append("chipped-corner")
+            colour = str(rng.choice(COLOURS_5))
             out.append((edge, x, y, yaw + rng.normal(0, 2), colour, defects))
     # Drop cubes that overlap an earlier one (rows may cross).
     kept = []
@@ -87,12 +83,7 @@ def main():
         rng = np.random.default_rng([args.seed, i])
         scene = os.path.join(work, "scene.toml")
         os.makedirs(work, exist_ok=True)
-        if rng.random() < 0.5:
-            text = heap(rng, args.seed * 100000 + i)
-        else:
-            text, kept = flat(rng)
-            if not kept:
-                text = heap(rng, args.seed * 100000 + i)
+        text, _ = flat(rng)
         with open(scene, "w") as f:
             f.write(text)
         subprocess.run([args.pickcell, "twin", "render", "--scene", scene, "--out", work,

@@ -1,0 +1,226 @@
+//! `pickcell demo`: the twin and the controller together, emptying a bin.
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+
+use crate::config::{Config, EndEffector};
+use crate::controller::{self, Face, RunOptions, Summary};
+use crate::perception::StageTimes;
+use crate::service::signals::StopRequest;
+
+/// The scene a newcomer sees: 10 cubes of 10 mm in 3 layers.
+const DEFAULT_SCENE: &str = include_str!("../../config/scenes/ref-10mm.toml");
+/// The shipped segmentation model, so the demo runs from any directory.
+const MODEL: &[u8] = include_bytes!("../../models/segment.onnx");
+
+/// Start the digital twin (simulated arm on a pty, simulated cameras on
+/// iceoryx2) and the controller, and empty the bin. Prints each stage's
+/// plan table and a progress line; writes DIR/summary.json.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scene file (TOML); default: the embedded config/scenes/ref-10mm.toml.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Simulated seconds per real second (the arm only; perception runs at
+    /// its real speed).
+    #[arg(long, default_value_t = 4.0)]
+    speed: f64,
+    /// Where the summary, the logs and the twin's event log go.
+    #[arg(long, default_value = "demo-out")]
+    out: PathBuf,
+}
+
+#[derive(Serialize)]
+struct StageStats {
+    median_ms: f64,
+    max_ms: f64,
+}
+
+#[derive(Serialize)]
+struct DemoSummary {
+    scene: String,
+    workpieces: usize,
+    picks: u32,
+    tray_count: u64,
+    failed_grasps: u32,
+    skipped: usize,
+    collisions: usize,
+    faults: u32,
+    final_state: String,
+    /// Faces whose estimated layer equals the true layer, percent.
+    layer_accuracy_percent: f64,
+    max_z_error_mm: f64,
+    cycle_ms: std::collections::BTreeMap<&'static str, StageStats>,
+}
+
+/// Kills the twin when the demo ends, however it ends.
+struct Twin(Child);
+
+impl Drop for Twin {
+    fn drop(&mut self) {
+        // SIGTERM lets the twin write its final world state.
+        let _ = Command::new("kill").arg(self.0.id().to_string()).status();
+        let _ = self.0.wait();
+    }
+}
+
+fn stats(samples: &mut [f64]) -> StageStats {
+    samples.sort_by(f64::total_cmp);
+    StageStats { median_ms: samples.get(samples.len() / 2).copied().unwrap_or(0.0), max_ms: samples.last().copied().unwrap_or(0.0) }
+}
+
+fn cycle_stats(times: &[StageTimes]) -> std::collections::BTreeMap<&'static str, StageStats> {
+    let pick = |f: fn(&StageTimes) -> Duration| times.iter().map(|t| f(t).as_secs_f64() * 1e3).collect::<Vec<_>>();
+    [
+        ("rectify", pick(|t| t.rectify)),
+        ("stereo", pick(|t| t.stereo)),
+        ("segment", pick(|t| t.segment)),
+        ("plan", pick(|t| t.plan)),
+        ("total", pick(|t| t.total())),
+    ]
+    .into_iter()
+    .map(|(name, mut v)| (name, stats(&mut v)))
+    .collect()
+}
+
+/// Each located face against the nearest cube of the initial scene (top
+/// faces in 3-D: a cube uncovered later sits below the one that was taken).
+fn layer_accuracy(world: &twin::world::World, plans: &[Vec<Face>]) -> (f64, f64) {
+    let tops: Vec<([f64; 3], u32)> = world
+        .cubes
+        .iter()
+        .map(|c| {
+            let p = c.centre();
+            ([p.x, p.y, p.z + c.edge_mm() / 2.0], twin::scene::layer(c))
+        })
+        .collect();
+    let (mut right, mut total, mut max_err) = (0usize, 0usize, 0.0f64);
+    for face in plans.iter().flatten() {
+        let f = [f64::from(face.x_mm), f64::from(face.y_mm), f64::from(face.z_mm)];
+        let dist = |t: &[f64; 3]| (0..3).map(|i| (t[i] - f[i]).powi(2)).sum::<f64>();
+        if let Some((top, layer)) = tops.iter().min_by(|a, b| dist(&a.0).total_cmp(&dist(&b.0))) {
+            total += 1;
+            right += usize::from(*layer == face.layer);
+            max_err = max_err.max((top[2] - f[2]).abs());
+        }
+    }
+    (if total == 0 { 0.0 } else { 100.0 * right as f64 / total as f64 }, max_err)
+}
+
+/// Collisions and the final tray count from the twin's event log.
+fn twin_outcome(events: &Path) -> anyhow::Result<(usize, u64)> {
+    let text = std::fs::read_to_string(events).with_context(|| format!("reading {}", events.display()))?;
+    let (mut collisions, mut tray) = (0, 0);
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+        match v["event"].as_str() {
+            Some("collision") => collisions += 1,
+            Some("world") => tray = v["tray_count"].as_u64().unwrap_or(0),
+            _ => {}
+        }
+    }
+    Ok((collisions, tray))
+}
+
+fn start_twin(out: &Path, scene: &Path, speed: f64, service: &str) -> anyhow::Result<(Twin, PathBuf)> {
+    let link = out.join("dobot");
+    let mut child = Command::new(std::env::current_exe()?)
+        .arg("twin")
+        .arg("--serial-link")
+        .arg(&link)
+        .arg("--scene")
+        .arg(scene)
+        .args(["--speed", &speed.to_string(), "--tool", "suction-cup", "--frames", service])
+        .arg("--events")
+        .arg(out.join("twin-events.jsonl"))
+        .arg("--calib-out")
+        .arg(out.join("calib.toml"))
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("starting the twin")?;
+    // The twin prints its link once the pty and the cameras are up.
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().expect("piped")).read_line(&mut line)?;
+    let twin = Twin(child);
+    if line.trim().is_empty() {
+        bail!("the twin exited before serving the arm");
+    }
+    Ok((twin, link))
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let scene = match &args.scene {
+        Some(path) => path.clone(),
+        None => {
+            let path = out.join("scene.toml");
+            std::fs::write(&path, DEFAULT_SCENE)?;
+            path
+        }
+    };
+    let world = twin::scene::load(&scene)?;
+    let model = out.join("segment.onnx");
+    std::fs::write(&model, MODEL)?;
+    // A service of its own, so a demo never meets a running cell's frames.
+    let service = format!("pickcell/demo-{}", std::process::id());
+    let (twin, link) = start_twin(out, &scene, args.speed, &service)?;
+
+    let mut config = Config::default();
+    config.arm.serial = link;
+    config.arm.end_effector = EndEffector::Suction;
+    config.calibration.file = out.join("calib.toml");
+    config.service.state_dir = out.join("state");
+    config.ipc.service = service;
+    config.segment.model = model.clone();
+    config.place.x_mm = world.tray.centre_mm[0];
+    config.place.y_mm = world.tray.centre_mm[1];
+    config.place.z_mm = world.stage_z_mm + 30.0;
+    config.bin.size_mm = world.bin.size_mm;
+    config.bin.wall_mm = world.bin.wall_mm;
+    config.bin.centre_mm = world.bin.centre_mm;
+    // A debug build perceives several times slower than the production
+    // budgets allow; the demo reports the real stage times instead of
+    // faulting on them.
+    config.budgets.stereo_ms = 5_000;
+    config.budgets.segment_ms = 5_000;
+    let rig = calib::StereoRig::load(&config.calibration.file)?;
+
+    println!("pickcell demo: {} workpieces in {}", world.in_bin().count(), scene.display());
+    let stop = StopRequest::install().context("installing the signal handlers")?;
+    let summary: Summary = controller::run(RunOptions {
+        config,
+        rig,
+        model,
+        autostart: true,
+        report: true,
+        stop: Box::new(move || stop.requested()),
+    })?;
+    drop(twin);
+
+    let (collisions, tray_count) = twin_outcome(&out.join("twin-events.jsonl"))?;
+    let (layer_accuracy_percent, max_z_error_mm) = layer_accuracy(&world, &summary.plans);
+    let report = DemoSummary {
+        scene: scene.display().to_string(),
+        workpieces: world.cubes.len(),
+        picks: summary.picks,
+        tray_count,
+        failed_grasps: summary.failed_grasps,
+        skipped: summary.skipped,
+        collisions,
+        faults: summary.faults,
+        final_state: summary.final_state.clone(),
+        layer_accuracy_percent,
+        max_z_error_mm,
+        cycle_ms: cycle_stats(&summary.cycle_times),
+    };
+    let json = serde_json::to_string_pretty(&report)?;
+    std::fs::write(out.join("summary.json"), &json)?;
+    println!("\n{json}");
+    let emptied = summary.final_state == "Done" && tray_count as usize == world.cubes.len();
+    Ok(if emptied && collisions == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}

@@ -1,0 +1,338 @@
+//! The cell controller's I/O loop around the deterministic core
+//! ([`crate::cell::Cell`]): it feeds the cell the arm's and the perception
+//! thread's events and the time, carries out the cell's actions, records
+//! every step for replay, commits the production log and talks to systemd.
+
+mod arm_link;
+mod perceiver;
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use calib::StereoRig;
+
+use crate::arm::{Arm, ArmTimeouts};
+use crate::cell::{Action, Cell, CellConfig, Command, Event, Millis, Notify, Record, State, ToolKind};
+use crate::config::{self, Config};
+use crate::perception::{Perception, PerceptionSettings, StageTimes};
+use crate::replay::record::{LogLimits, RotatingLog};
+use crate::service::production_log::{self, ProductionLog};
+use crate::service::{notify, state_dir, watchdog::Watchdog};
+use arm_link::ArmLink;
+pub use perceiver::Face;
+use perceiver::{Job, Outcome, PickGeometry, Perceiver};
+
+/// Every event into the cell is recorded for `pickcell replay`: at most
+/// 8 files of 16 MiB in the state directory's `events/`.
+const EVENT_LOG_LIMITS: LogLimits = LogLimits { max_bytes: 16 << 20, max_files: 8 };
+
+/// How the controller is run.
+pub struct RunOptions {
+    pub config: Config,
+    pub rig: StereoRig,
+    pub model: PathBuf,
+    /// Start picking once homed, without waiting for the console's Resume.
+    pub autostart: bool,
+    /// Print each stage's plan table and a progress line, and keep every
+    /// plan's faces in the summary.
+    pub report: bool,
+    /// Polled every loop; true asks for a safe stop and exit.
+    pub stop: Box<dyn Fn() -> bool>,
+}
+
+/// What a run did, for the demo's summary.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    pub final_state: String,
+    pub picks: u32,
+    pub failed_grasps: u32,
+    pub faults: u32,
+    pub overruns: u32,
+    pub skipped: usize,
+    /// Per perceived frame.
+    pub cycle_times: Vec<StageTimes>,
+    /// Per perceived frame, with `report`: the located faces.
+    pub plans: Vec<Vec<Face>>,
+}
+
+fn tool_of(config: &Config) -> ToolKind {
+    match config.arm.end_effector {
+        config::EndEffector::Gripper => ToolKind::Gripper,
+        config::EndEffector::Suction => ToolKind::Suction,
+    }
+}
+
+fn arm_timeouts(t: &config::ArmTimeouts) -> ArmTimeouts {
+    let ms = |v: u32| Duration::from_millis(u64::from(v));
+    ArmTimeouts {
+        reply: ms(t.read_ms),
+        attempts: t.read_retries.max(1),
+        home: ms(t.home_ms),
+        motion_margin: ms(t.motion_margin_ms),
+        index_poll: ms(t.poll_ms),
+        reconnect: ms(t.reconnect_ms),
+        ..ArmTimeouts::default()
+    }
+}
+
+fn cell_config(config: &Config) -> CellConfig {
+    let um = |mm: f64| (mm * 1000.0).round() as i32;
+    let mut cell = CellConfig::default();
+    cell.tray = crate::cell::Pose {
+        x_um: um(config.place.x_mm),
+        y_um: um(config.place.y_mm),
+        z_um: um(config.place.z_mm),
+        r_mdeg: um(config.place.r_deg),
+    };
+    cell.timeouts.home_ms = u64::from(config.arm.timeouts.home_ms);
+    cell.same_workpiece_um = um(config.workpiece.position_tolerance_mm);
+    cell
+}
+
+/// The production log's record for a cell record, where it has one.
+fn production_record(record: &Record) -> Option<production_log::Record> {
+    let mm = |um: i32| f64::from(um) / 1000.0;
+    Some(match record {
+        Record::PickDone { target, .. } => production_log::Record::Pick {
+            x_mm: mm(target.pose.x_um),
+            y_mm: mm(target.pose.y_um),
+            layer: 0,
+        },
+        Record::FailedGrasp { target, attempt } => production_log::Record::FailedGrasp {
+            x_mm: mm(target.pose.x_um),
+            y_mm: mm(target.pose.y_um),
+            attempt: u32::from(*attempt),
+        },
+        Record::Skipped { target, attempts } => production_log::Record::Skipped {
+            x_mm: mm(target.pose.x_um),
+            y_mm: mm(target.pose.y_um),
+            attempts: u32::from(*attempts),
+        },
+        Record::Fault { cause, state } => production_log::Record::Fault { reason: format!("{cause:?} in {state:?}") },
+        Record::Stuck { .. } | Record::BinEmpty { .. } => return None,
+    })
+}
+
+/// Run the cell until the bin is empty, a stop is requested, or a fault
+/// stays unacknowledged past the stop request.
+pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
+    let RunOptions { config, rig, model, autostart, report, stop } = options;
+    let tool = tool_of(&config);
+    let state = state_dir::open(&config.service.state_dir)?;
+    let (production, totals) = ProductionLog::open(&state).context("opening the production log")?;
+    tracing::info!(?totals, dir = %state.display(), "production log open");
+
+    let mut arm = Arm::open(&config.arm.serial, arm_timeouts(&config.arm.timeouts))
+        .with_context(|| format!("opening the arm at {}", config.arm.serial.display()))?;
+    let ready = ArmLink::prepare(&mut arm, tool, &config.speeds, Duration::from_secs(3)).context("preparing the arm")?;
+
+    let (jobs_tx, jobs) = mpsc::channel::<Job>();
+    let (outcomes_tx, outcomes) = mpsc::channel::<Outcome>();
+    let perceiver_thread = spawn_perceiver(&config, &rig, &model, tool, report, jobs, outcomes_tx)?;
+
+    let start = Instant::now();
+    let now = || Millis(start.elapsed().as_millis() as u64);
+    let mut cell = Cell::new(cell_config(&config), now());
+    let mut recorder = RotatingLog::open(&state.join("events"), EVENT_LOG_LIMITS, &cell).context("opening the event log")?;
+    let mut io = Io {
+        arm,
+        link: ArmLink::default(),
+        jobs: jobs_tx,
+        production,
+        watchdog: Watchdog::from_env(),
+        speeds: config.speeds.clone(),
+        verifying: false,
+    };
+    let mut summary = Summary {
+        final_state: String::new(),
+        picks: 0,
+        failed_grasps: 0,
+        faults: 0,
+        overruns: 0,
+        skipped: 0,
+        cycle_times: Vec::new(),
+        plans: Vec::new(),
+    };
+    // The Magician has no tray sensor: a verified pick whose workpiece left
+    // its place is taken to be in the tray. A workpiece dropped outside the
+    // bin on the way is therefore not told from a placed one.
+    let mut in_tray: u16 = 0;
+    let mut last_in_bin = 0u16;
+    let mut started = false;
+    let mut stopping = false;
+    let mut actions = Vec::with_capacity(crate::cell::MAX_ACTIONS);
+    let mut pending = vec![ready];
+
+    loop {
+        for event in pending.drain(..) {
+            let t = now();
+            cell.handle(t, event);
+            actions.clear();
+            while let Some(action) = cell.poll_action() {
+                actions.push(action);
+            }
+            recorder.record(t, &event, &actions, &cell)?;
+            for action in &actions {
+                io.execute(action)?;
+            }
+        }
+        if cell.state() == State::Idle && autostart && !started {
+            started = true;
+            pending.push(Event::Console(Command::Resume));
+            continue;
+        }
+        if cell.state() == State::Done || cell.state() == State::Stopped {
+            break;
+        }
+        if stop() && !stopping {
+            stopping = true;
+            pending.push(Event::Shutdown);
+            continue;
+        }
+        if let Some(due) = cell.poll_timeout() {
+            if now() >= due {
+                let t = now();
+                cell.handle_timeout(t);
+                let mut fired = Vec::new();
+                while let Some(action) = cell.poll_action() {
+                    fired.push(action);
+                }
+                recorder.record(t, &Event::Tick, &fired, &cell)?;
+                for action in &fired {
+                    io.execute(action)?;
+                }
+            }
+        }
+        if let Some(event) = io.arm.next_event(Duration::from_millis(2))? {
+            tracing::debug!(?event, "arm");
+            if let Some(e) = io.link.translate(&event) {
+                pending.push(e);
+            }
+        }
+        while let Ok(outcome) = outcomes.try_recv() {
+            match outcome {
+                Outcome::Frame { seq } => pending.push(Event::FrameArrived { seq, captured: now() }),
+                Outcome::Perceived { frame_seq, in_bin, occupied, times, report } => {
+                    if let Some((table, faces)) = report {
+                        println!("\n{table}");
+                        summary.plans.push(faces);
+                    }
+                    if io.verifying && !occupied {
+                        in_tray += 1;
+                    }
+                    last_in_bin = in_bin;
+                    summary.cycle_times.push(times);
+                    pending.push(Event::Perceived { frame_seq, in_bin, in_tray, occupied });
+                }
+                Outcome::Planned { epoch, frame_seq, pick } => pending.push(match pick {
+                    Ok(target) => Event::PlanReady { epoch, frame_seq, target },
+                    Err(reason) => Event::NothingPickable { epoch, frame_seq, reason },
+                }),
+                Outcome::Overrun(stage) => pending.push(Event::Overrun { stage }),
+                Outcome::Failed(why) => tracing::warn!("perception: {why}"),
+            }
+        }
+        if report && !pending.is_empty() {
+            let c = cell.counts();
+            if c.picks as usize != summary.picks as usize {
+                summary.picks = c.picks;
+                println!("progress: {} picked, {} in view", c.picks, last_in_bin);
+            }
+        }
+    }
+    recorder.flush()?;
+    let c = cell.counts();
+    summary.final_state = format!("{:?}", cell.state());
+    summary.picks = c.picks;
+    summary.failed_grasps = c.failed_grasps;
+    summary.faults = c.faults;
+    summary.overruns = c.overruns;
+    summary.skipped = cell.skipped().len();
+    drop(io);
+    if perceiver_thread.join().is_err() {
+        bail!("the perception thread panicked");
+    }
+    Ok(summary)
+}
+
+fn spawn_perceiver(
+    config: &Config,
+    rig: &StereoRig,
+    model: &Path,
+    tool: ToolKind,
+    report: bool,
+    jobs: mpsc::Receiver<Job>,
+    out: mpsc::Sender<Outcome>,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    let subscriber = crate::camera::subscriber::StereoSubscriber::new(&config.ipc.service)?;
+    let perception = Perception::new(rig, PerceptionSettings::from_config(config, rig), model)?;
+    let geometry = PickGeometry {
+        tool,
+        stage_z_mm: rig.stage_z_mm,
+        grasp_depth_mm: match tool {
+            ToolKind::Suction => 0.0,
+            ToolKind::Gripper => config.workpiece.edge_mm / 2.0,
+        },
+        same_workpiece_mm: config.workpiece.position_tolerance_mm,
+        edge_mm: config.workpiece.edge_mm,
+    };
+    let b = &config.budgets;
+    let budget = Duration::from_millis(u64::from(b.rectify_ms + b.stereo_ms + b.segment_ms + b.fuse_ms + b.plan_ms));
+    let perceiver = Perceiver {
+        subscriber,
+        perception,
+
+        geometry,
+        frame_timeout: Duration::from_millis(u64::from(b.capture_ms).max(2000)),
+        budget,
+        report,
+    };
+    Ok(std::thread::Builder::new().name("perception".into()).spawn(move || perceiver.serve(jobs, out))?)
+}
+
+/// Where the cell's actions go.
+struct Io {
+    arm: Arm,
+    link: ArmLink,
+    jobs: mpsc::Sender<Job>,
+    production: ProductionLog,
+    watchdog: Watchdog,
+    speeds: config::Speeds,
+    /// The last Perceive verifies a pick.
+    verifying: bool,
+}
+
+impl Io {
+    fn execute(&mut self, action: &Action) -> anyhow::Result<()> {
+        let perception_gone = |_| anyhow::anyhow!("the perception thread stopped");
+        match *action {
+            Action::Home { id } => self.link.home(&mut self.arm, id)?,
+            Action::MoveTo { id, pose, mode } => self.link.move_to(&mut self.arm, id, pose, mode, &self.speeds)?,
+            Action::Tool { id, tool, on } => self.link.tool(&mut self.arm, id, tool, on)?,
+            Action::SafeStop => {
+                tracing::warn!("safe stop");
+                self.arm.safe_stop()?
+            }
+            Action::RequestFrame => self.jobs.send(Job::Capture).map_err(perception_gone)?,
+            Action::Perceive { frame_seq, check } => {
+                self.verifying = check.is_some();
+                self.jobs.send(Job::Perceive { frame_seq, check }).map_err(perception_gone)?
+            }
+            Action::Plan { frame_seq, epoch } => self.jobs.send(Job::Plan { frame_seq, epoch }).map_err(perception_gone)?,
+            Action::Log(record) => {
+                tracing::info!(?record, "cell");
+                if let Some(r) = production_record(&record) {
+                    self.production.append(r).context("committing to the production log")?;
+                }
+            }
+            Action::Notify(Notify::Ready) => notify::ready("picking")?,
+            Action::Notify(Notify::Watchdog) => {
+                self.watchdog.healthy(Instant::now())?;
+            }
+            Action::Notify(Notify::Stopping) => notify::stopping("safe stop")?,
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,193 @@
+//! The perception thread: it owns the frame subscriber and the whole
+//! perception chain, so the control loop never blocks on a frame or a
+//! network, and the chain's buffers are allocated once, on this thread.
+
+use std::sync::mpsc::{Receiver, Sender};
+use std::time::Duration;
+
+
+use crate::camera::frame::PixelFormat;
+use crate::camera::subscriber::{FrameSample, StereoSubscriber};
+use crate::cell::{NoPickReason, PickTarget, Pose, Stage, ToolKind};
+use crate::perception::{Perception, StageTimes};
+use crate::plan::select::{Choice, NoPick};
+use crate::plan::{table, Plan};
+
+/// What the control loop asks of the perception thread.
+#[derive(Debug, Clone, Copy)]
+pub enum Job {
+    /// Get a pair captured after now.
+    Capture,
+    /// Perceive the held pair; `check` is a pick being verified.
+    Perceive { frame_seq: u64, check: Option<PickTarget> },
+    /// Turn the held pair's plan into a pick for `epoch`.
+    Plan { frame_seq: u64, epoch: u32 },
+}
+
+/// What it reports back.
+#[derive(Debug)]
+pub enum Outcome {
+    Frame { seq: u64 },
+    Perceived {
+        frame_seq: u64,
+        in_bin: u16,
+        occupied: bool,
+        times: StageTimes,
+        /// With `report`: the plan table and its located faces.
+        report: Option<(String, Vec<Face>)>,
+    },
+    Planned { epoch: u32, frame_seq: u64, pick: Result<PickTarget, NoPickReason> },
+    Overrun(Stage),
+    /// No pair within the frame timeout, or a broken frame.
+    Failed(String),
+}
+
+/// A located top face of a plan, for the demo's accuracy report.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Face {
+    pub no: u32,
+    pub x_mm: f32,
+    pub y_mm: f32,
+    /// Above the stage.
+    pub z_mm: f32,
+    pub layer: u32,
+}
+
+/// How picks are placed in the arm's frame.
+#[derive(Debug, Clone, Copy)]
+pub struct PickGeometry {
+    pub tool: ToolKind,
+    /// z of the stage in the arm's frame, mm.
+    pub stage_z_mm: f64,
+    /// How far below the top face the tool point goes: 0 for the cup,
+    /// half an edge for the gripper's jaws.
+    pub grasp_depth_mm: f64,
+    /// Two faces closer than this are the same workpiece (Verify).
+    pub same_workpiece_mm: f64,
+    pub edge_mm: f64,
+}
+
+pub struct Perceiver {
+    pub subscriber: StereoSubscriber,
+    pub perception: Perception,
+    pub geometry: PickGeometry,
+    pub frame_timeout: Duration,
+    /// Budget of the whole chain; beyond it the frame still counts, and an
+    /// overrun is reported.
+    pub budget: Duration,
+    /// Report each plan (table and faces); allocates, so off in production.
+    pub report: bool,
+}
+
+fn faces(plan: &Plan) -> Vec<Face> {
+    plan.rows
+        .iter()
+        .filter_map(|r| {
+            let f = r.face()?;
+            Some(Face { no: r.no, x_mm: f.centre_mm[0], y_mm: f.centre_mm[1], z_mm: f.z_mm, layer: r.layer? })
+        })
+        .collect()
+}
+
+fn um(mm: f64) -> i32 {
+    (mm * 1000.0).round() as i32
+}
+
+impl Perceiver {
+    /// Serve jobs until the control loop hangs up.
+    pub fn serve(mut self, jobs: Receiver<Job>, out: Sender<Outcome>) {
+        let mut held: Option<FrameSample> = None;
+        for job in jobs {
+            let outcome = match job {
+                Job::Capture => {
+                    held = None;
+                    self.capture(&mut held)
+                }
+                Job::Perceive { frame_seq, check } => self.perceive(held.as_ref(), frame_seq, check, &out),
+                Job::Plan { frame_seq, epoch } => {
+                    Outcome::Planned { epoch, frame_seq, pick: self.pick(self.perception.plan()) }
+                }
+            };
+            if out.send(outcome).is_err() {
+                return;
+            }
+        }
+    }
+
+    fn capture(&mut self, held: &mut Option<FrameSample>) -> Outcome {
+        // Pairs already waiting were captured before the request: stale.
+        match self.subscriber.receive().and_then(|_| self.subscriber.request()) {
+            Ok(()) => {}
+            Err(e) => return Outcome::Failed(e.to_string()),
+        }
+        match self.subscriber.wait(self.frame_timeout) {
+            Ok(Some(sample)) => {
+                let seq = sample.payload().header.sequence;
+                *held = Some(sample);
+                Outcome::Frame { seq }
+            }
+            Ok(None) => Outcome::Failed(format!("no stereo pair within {:?}", self.frame_timeout)),
+            Err(e) => Outcome::Failed(e.to_string()),
+        }
+    }
+
+    fn perceive(&mut self, held: Option<&FrameSample>, frame_seq: u64, check: Option<PickTarget>, out: &Sender<Outcome>) -> Outcome {
+        let Some(sample) = held.filter(|s| s.payload().header.sequence == frame_seq) else {
+            return Outcome::Failed(format!("frame {frame_seq} is no longer held"));
+        };
+        let frame = sample.payload();
+        if PixelFormat::from_u32(frame.header.pixel_format) != Some(PixelFormat::Mono8) {
+            return Outcome::Failed(format!("frame {frame_seq}: pixel format {} is not Mono8", frame.header.pixel_format));
+        }
+        if let Err(e) = self.perception.perceive(frame.left_image(), frame.right_image()) {
+            return Outcome::Failed(format!("frame {frame_seq}: {e}"));
+        }
+        let plan = self.perception.plan();
+        let times = self.perception.times();
+        if times.total() > self.budget {
+            let _ = out.send(Outcome::Overrun(Stage::Perceive));
+        }
+        // The picked workpiece is still there if a face lies at its place and
+        // height; a face at its place but a layer lower is the one it
+        // uncovered.
+        let g = self.geometry;
+        let occupied = check.is_some_and(|t| {
+            let (x, y) = (f64::from(t.pose.x_um) / 1000.0, f64::from(t.pose.y_um) / 1000.0);
+            let z = f64::from(t.pose.z_um) / 1000.0 + g.grasp_depth_mm - g.stage_z_mm;
+            plan.rows.iter().filter_map(|r| r.face()).any(|f| {
+                let beside = (f64::from(f.centre_mm[0]) - x).hypot(f64::from(f.centre_mm[1]) - y);
+                beside < g.same_workpiece_mm && (f64::from(f.z_mm) - z).abs() < g.edge_mm / 2.0
+            })
+        });
+        Outcome::Perceived {
+            frame_seq,
+            in_bin: plan.rows.len() as u16,
+            occupied,
+            times,
+            report: self.report.then(|| (table::table(plan), faces(plan))),
+        }
+    }
+
+    fn pick(&self, plan: &Plan) -> Result<PickTarget, NoPickReason> {
+        match &plan.choice {
+            Choice::Pick(pick) => {
+                let row = plan.rows.iter().find(|r| r.no == pick.no).ok_or(NoPickReason::Unreachable)?;
+                let face = row.face().ok_or(NoPickReason::Unreachable)?;
+                let g = &self.geometry;
+                let z = g.stage_z_mm + f64::from(face.z_mm) - g.grasp_depth_mm;
+                Ok(PickTarget {
+                    workpiece: row.no as u16,
+                    pose: Pose {
+                        x_um: um(f64::from(face.centre_mm[0])),
+                        y_um: um(f64::from(face.centre_mm[1])),
+                        z_um: um(z),
+                        r_mdeg: um(f64::from(row.angle_deg.unwrap_or(0.0))),
+                    },
+                    tool: g.tool,
+                })
+            }
+            Choice::None(NoPick::EmptyBin) => Err(NoPickReason::Skipped),
+            Choice::None(_) => Err(NoPickReason::Blocked),
+        }
+    }
+}
