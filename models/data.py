@@ -17,7 +17,7 @@ import os
 import cv2
 import numpy as np
 
-CORE_FRACTION = 0.5
+CORE_FRACTION = 0.45
 
 
 def decode_rle(counts, h, w):

@@ -76,17 +76,12 @@ def batch(rng, images, faces, cores, n):
     return torch.from_numpy(xs), torch.from_numpy(ts)
 
 
-# The core decides how many instances there are: weigh it double.
-CHANNEL_WEIGHT = torch.tensor([1.0, 2.0])
-
-
 def loss_fn(logits, target):
-    bce = (F.binary_cross_entropy_with_logits(logits, target, reduction="none")
-           .mean((0, 2, 3)) * CHANNEL_WEIGHT).sum() / CHANNEL_WEIGHT.sum()
+    bce = F.binary_cross_entropy_with_logits(logits, target)
     p = torch.sigmoid(logits)
     inter = (p * target).sum((0, 2, 3))
     dice = 1 - (2 * inter + 1) / (p.sum((0, 2, 3)) + target.sum((0, 2, 3)) + 1)
-    return bce + (dice * CHANNEL_WEIGHT).sum() / CHANNEL_WEIGHT.sum()
+    return bce + dice.mean()
 
 
 def main():

@@ -31,6 +31,8 @@ enum Command {
     Segment(cli::segment::Args),
     /// Match a stereo pair into a disparity map (fixed-point census + SGM).
     Stereo(cli::stereo::Args),
+    /// Plan one raw stereo pair: the whole perception chain, the plan table.
+    Plan(cli::plan::Args),
     /// Measure a pipeline stage's speed and quality.
     Bench(cli::bench::Args),
     /// The digital twin of the cell: serve the simulated arm on a pty, render
@@ -44,7 +46,9 @@ enum Command {
 fn init_logging() {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
     if std::env::var_os("JOURNAL_STREAM").is_some() {
         builder.with_ansi(false).without_time().init();
     } else {
@@ -66,6 +70,7 @@ fn main() -> std::process::ExitCode {
         Command::Replay(args) => cli::replay::run(args),
         Command::Segment(args) => cli::segment::run(args),
         Command::Stereo(args) => cli::stereo::run(args),
+        Command::Plan(args) => cli::plan::run(args),
         Command::Bench(args) => cli::bench::run(args),
         Command::Twin(args) => cli::twin::run(args),
     };

@@ -15,12 +15,16 @@ use calib::StereoRig;
 
 use crate::config::{Config, EndEffector};
 use crate::plan::contacts::{GripperParams, SuctionParams};
+use crate::plan::select::{self, Status, Why};
 use crate::plan::{Plan, PlanError, PlanParams, Planner, Tool};
-use crate::vision::fuse::FuseParams;
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
+use crate::vision::fuse::FuseParams;
 use crate::vision::fuse::{DisparityView, PointMap};
-use crate::vision::rectify::{Rectification, RectifyError, RemapTable, WorkingVolume, DEFAULT_ALPHA};
+use crate::vision::instance::Instance;
+use crate::vision::rectify::{
+    Rectification, RectifyError, RemapTable, WorkingVolume, DEFAULT_ALPHA,
+};
 use crate::vision::segment::{SegmentConfig, SegmentError, Segmenter};
 use crate::vision::stereo::{StereoError, StereoMatcher, StereoParams};
 
@@ -38,7 +42,10 @@ pub enum PerceptionError {
     #[error("plan: {0}")]
     Plan(#[from] PlanError),
     #[error("frame is {got:?} px, the calibration is {expected:?} px")]
-    FrameSize { got: [usize; 2], expected: [usize; 2] },
+    FrameSize {
+        got: [usize; 2],
+        expected: [usize; 2],
+    },
 }
 
 /// Wall time of each stage of the last frame.
@@ -90,8 +97,14 @@ impl PerceptionSettings {
             }),
         };
         PerceptionSettings {
-            // The floor and a rim the cubes of three layers cannot exceed.
-            volume: WorkingVolume::rectangle(bin.centre_mm, bin.size_mm, 0.0, bin.wall_mm),
+            // From the floor to the rim, and higher: a stack may stand up to
+            // two edges above a shallow bin's rim.
+            volume: WorkingVolume::rectangle(
+                bin.centre_mm,
+                bin.size_mm,
+                0.0,
+                bin.wall_mm.max(3.0 * config.workpiece.edge_mm) + 2.0 * config.workpiece.edge_mm,
+            ),
             stereo: StereoParams {
                 p1: config.stereo.p1,
                 p2: config.stereo.p2,
@@ -99,7 +112,11 @@ impl PerceptionSettings {
                 threads: 2,
                 ..StereoParams::default()
             },
-            segment: SegmentConfig { min_score: config.segment.min_score, split_side_px, ..SegmentConfig::default() },
+            segment: SegmentConfig {
+                min_score: config.segment.min_score,
+                split_side_px,
+                ..SegmentConfig::default()
+            },
             plan: PlanParams {
                 fuse: FuseParams {
                     bin_width_mm: config.fusion.bin_width_mm as f32,
@@ -131,6 +148,9 @@ pub struct Perception {
     matcher: StereoMatcher,
     disparity: Vec<u16>,
     segmenter: Segmenter,
+    // The last frame's instances, copied out of the segmenter's pool with
+    // clone_from so that their mask buffers are reused from frame to frame.
+    instances: Vec<Instance>,
     planner: Planner,
     reprojector: Reprojector,
     plan: Plan,
@@ -140,8 +160,17 @@ pub struct Perception {
 impl Perception {
     /// Set up for the rig's image size; the band and region of interest are
     /// derived from the working volume (the bin from floor to rim).
-    pub fn new(rig: &StereoRig, settings: PerceptionSettings, model: &Path) -> Result<Perception, PerceptionError> {
-        let PerceptionSettings { volume, stereo, segment, plan } = settings;
+    pub fn new(
+        rig: &StereoRig,
+        settings: PerceptionSettings,
+        model: &Path,
+    ) -> Result<Perception, PerceptionError> {
+        let PerceptionSettings {
+            volume,
+            stereo,
+            segment,
+            plan,
+        } = settings;
         let volume = &volume;
         let mut rect = Rectification::new(rig, DEFAULT_ALPHA)?;
         let (band, roi) = rect.fit_working_volume(rig, volume, VOLUME_MARGIN_PX)?;
@@ -157,6 +186,7 @@ impl Perception {
             matcher,
             disparity: vec![0; width * height],
             segmenter,
+            instances: Vec::new(),
             planner: Planner::new(plan)?,
             reprojector: Reprojector::new(rig, &rect),
             plan: Plan::default(),
@@ -177,15 +207,36 @@ impl Perception {
         self.maps.0.apply(left, &mut self.rect_left);
         self.maps.1.apply(right, &mut self.rect_right);
         let t1 = Instant::now();
-        self.matcher.compute(&self.rect_left, &self.rect_right, &mut self.disparity)?;
+        self.matcher
+            .compute(&self.rect_left, &self.rect_right, &mut self.disparity)?;
         let t2 = Instant::now();
         let segmentation = self.segmenter.segment(&self.rect_left)?;
+        let found = segmentation.instances;
+        self.instances.truncate(found.len());
+        for (kept, new) in self.instances.iter_mut().zip(found) {
+            kept.clone_from(new);
+        }
+        self.instances
+            .extend_from_slice(&found[self.instances.len()..]);
         let t3 = Instant::now();
-        let image = GrayView::new(self.width, self.height, &self.rect_left).expect("sized at start-up");
-        let disparity = DisparityView::new(self.width, self.height, &self.disparity).expect("sized at start-up");
-        self.planner.plan(image, &disparity, &self.reprojector, segmentation.instances, &mut self.plan)?;
+        let image =
+            GrayView::new(self.width, self.height, &self.rect_left).expect("sized at start-up");
+        let disparity = DisparityView::new(self.width, self.height, &self.disparity)
+            .expect("sized at start-up");
+        self.planner.plan(
+            image,
+            &disparity,
+            &self.reprojector,
+            &self.instances,
+            &mut self.plan,
+        )?;
         let t4 = Instant::now();
-        self.times = StageTimes { rectify: t1 - t0, stereo: t2 - t1, segment: t3 - t2, plan: t4 - t3 };
+        self.times = StageTimes {
+            rectify: t1 - t0,
+            stereo: t2 - t1,
+            segment: t3 - t2,
+            plan: t4 - t3,
+        };
         Ok(&self.plan)
     }
 
@@ -197,9 +248,38 @@ impl Perception {
         &self.plan
     }
 
+    /// Rule out the workpieces the cell gave up on (their places in the
+    /// cell frame, mm) and choose again among the rest.
+    pub fn exclude(&mut self, places: &[[f32; 2]], within_mm: f32) {
+        let mut changed = false;
+        for row in &mut self.plan.rows {
+            let near = row.face().is_some_and(|f| {
+                places.iter().any(|p| (f.centre_mm[0] - p[0]).hypot(f.centre_mm[1] - p[1]) < within_mm)
+            });
+            if near {
+                row.status = Status::Unpickable(Why::Skipped);
+                changed = true;
+            }
+        }
+        if changed {
+            let params = self.planner.params();
+            self.plan.choice = select::choose(&self.plan.rows, &params.tool, params.bin_centre_mm);
+        }
+    }
+
     /// The last frame's rectified left image (what masks and corners refer to).
     pub fn rectified_left(&self) -> &[u8] {
         &self.rect_left
+    }
+
+    /// The last frame's top-face instances, in the order of the plan's rows.
+    pub fn instances(&self) -> &[Instance] {
+        &self.instances
+    }
+
+    /// Rectified-left pixel and disparity to cell frame.
+    pub fn point_map(&self) -> &Reprojector {
+        &self.reprojector
     }
 
     pub fn disparity(&self) -> &[u16] {

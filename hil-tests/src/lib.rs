@@ -175,6 +175,8 @@ pub fn named<'a>(events: &'a [Value], name: &str) -> Vec<&'a Value> {
 pub struct Port {
     file: std::fs::File,
     decoder: Decoder,
+    /// Frames decoded but not yet asked for.
+    frames: std::collections::VecDeque<OwnedFrame>,
 }
 
 impl Port {
@@ -196,6 +198,7 @@ impl Port {
         Port {
             file,
             decoder: Decoder::new(),
+            frames: Default::default(),
         }
     }
 
@@ -233,21 +236,20 @@ impl Port {
     /// The next complete frame within `timeout`.
     pub fn read_frame(&mut self, timeout: Duration) -> Option<OwnedFrame> {
         let deadline = Instant::now() + timeout;
-        loop {
+        while self.frames.is_empty() {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() || !self.wait_readable(left) {
                 return None;
             }
             let mut buf = [0u8; 256];
             let n = self.file.read(&mut buf).ok()?;
-            let frame = self.decoder.feed(&buf[..n]).find_map(|e| match e {
-                Event::Frame { frame, .. } => Some(frame),
-                Event::Skipped(_) => None,
-            });
-            if frame.is_some() {
-                return frame;
+            for event in self.decoder.feed(&buf[..n]) {
+                if let Event::Frame { frame, .. } = event {
+                    self.frames.push_back(frame);
+                }
             }
         }
+        self.frames.pop_front()
     }
 
     /// Sends a request and returns its reply (panics on silence).

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use firmware_protocol::params::{EndEffectorState, HomeCmd, PtpCmd, PtpMode};
+use firmware_protocol::params::{EndEffectorState, HomeCmd, PtpCmd, PtpCommonParams, PtpMode};
 use firmware_protocol::{AlarmCode, Command, Reply};
 use hil_tests::{named, Port, Twin};
 
@@ -61,8 +61,13 @@ fn queue_start_stop_force_stop_clear_and_left_space() {
     port.get(Command::QueueStart);
     assert!(port.wait_for(second, WAIT));
     // Force-stop aborts a move midway: the pose stops between the ends.
+    // At 10 % speed the move takes 7 s simulated, long enough to catch.
+    port.get(Command::SetPtpCommonParams(PtpCommonParams {
+        velocity_ratio: 10.0,
+        acceleration_ratio: 10.0,
+    }));
     let third = port.queue(ptp(PtpMode::MovlXyz, 200.0, -60.0, 0.0));
-    std::thread::sleep(Duration::from_millis(40));
+    std::thread::sleep(Duration::from_millis(100));
     port.get(Command::QueueForceStop);
     let stopped = pose_xyz(&mut port);
     std::thread::sleep(Duration::from_millis(300));

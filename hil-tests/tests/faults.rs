@@ -72,10 +72,10 @@ fn delay_reply() {
 
 #[test]
 fn silence_for_a_period_then_answers_again() {
-    let twin = Twin::start(&["--fault", r#"kind = "silence", at_s = 0.0, for_s = 0.8"#]);
+    let twin = Twin::start(&["--fault", r#"kind = "silence", at_s = 0.0, for_s = 1.5"#]);
     let mut port = twin.open();
     assert!(port.try_call(&pose_request(), SHORT).is_none());
-    std::thread::sleep(Duration::from_millis(700));
+    std::thread::sleep(Duration::from_millis(1400));
     assert!(port.try_call(&pose_request(), SHORT).is_some());
     let events = twin.stop();
     assert_eq!(fault_events(&events, "silence"), 1);
@@ -83,10 +83,10 @@ fn silence_for_a_period_then_answers_again() {
 
 #[test]
 fn silence_for_good() {
-    let twin = Twin::start(&["--fault", r#"kind = "silence", at_s = 0.2"#]);
+    let twin = Twin::start(&["--fault", r#"kind = "silence", at_s = 1.0"#]);
     let mut port = twin.open();
     assert!(port.try_call(&pose_request(), SHORT).is_some());
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(1100));
     assert!(port.try_call(&pose_request(), SHORT).is_none());
     assert!(port
         .try_call(&pose_request(), Duration::from_secs(1))
@@ -98,15 +98,21 @@ fn silence_for_good() {
 fn power_cycle_hangs_up_and_comes_back_at_the_same_path() {
     let twin = Twin::start(&[
         "--fault",
-        r#"kind = "power_cycle", at_s = 0.5, off_s = 0.5"#,
+        r#"kind = "power_cycle", at_s = 1.5, off_s = 1.0"#,
     ]);
     let mut port = twin.open();
     port.get(Command::QueueStart);
     let index = port.queue(Command::Wait { ms: 1 });
     assert!(port.wait_for(index, Duration::from_secs(1)));
-    std::thread::sleep(Duration::from_millis(600));
-    assert!(!twin.link.exists(), "the link is gone while the arm is off");
-    std::thread::sleep(Duration::from_millis(600));
+    let until = |gone: bool| {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while twin.link.exists() == gone && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        twin.link.exists() != gone
+    };
+    assert!(until(true), "the link disappears while the arm is off");
+    assert!(until(false), "and comes back");
     let mut port = Port::open(&twin.link);
     // A fresh controller board: the queue index starts again.
     assert_eq!(port.current_index(), 0);
@@ -116,14 +122,14 @@ fn power_cycle_hangs_up_and_comes_back_at_the_same_path() {
 
 #[test]
 fn alarm_at_a_given_time() {
-    let twin = Twin::start(&["--fault", r#"kind = "alarm", at_s = 0.3, code = 0x50"#]);
+    let twin = Twin::start(&["--fault", r#"kind = "alarm", at_s = 1.0, code = 0x50"#]);
     let mut port = twin.open();
     let alarms = |port: &mut Port| match port.get(Command::GetAlarms) {
         Reply::Alarms(a) => a.iter().map(|c| c.0).collect::<Vec<_>>(),
         other => panic!("{other:?}"),
     };
     assert!(alarms(&mut port).is_empty());
-    std::thread::sleep(Duration::from_millis(400));
+    std::thread::sleep(Duration::from_millis(1100));
     assert_eq!(alarms(&mut port), vec![0x50]);
     twin.stop();
 }

@@ -74,7 +74,14 @@ fn fourcc(format: Fourcc) -> FourCC {
 
 /// Open a camera and fix its format; the driver's answer is checked, since
 /// V4L2 silently substitutes what it cannot do.
-fn open(device: &Path, cfg: &Cameras) -> Result<(Device, Format), CaptureError> {
+/// One camera, open and in its format.
+struct Opened {
+    path: PathBuf,
+    dev: Device,
+    format: Format,
+}
+
+fn open(device: &Path, cfg: &Cameras) -> Result<Opened, CaptureError> {
     let err = |what| {
         move |source| CaptureError::Device {
             device: device.to_path_buf(),
@@ -92,23 +99,30 @@ fn open(device: &Path, cfg: &Cameras) -> Result<(Device, Format), CaptureError> 
             got: format!("{} {}x{}", got.fourcc, got.width, got.height),
         });
     }
-    Ok((dev, got))
+    Ok(Opened {
+        path: device.to_path_buf(),
+        dev,
+        format: got,
+    })
 }
 
 /// One camera's loop: dequeue, convert into a pooled buffer, hand over.
 fn stream(
     side: Side,
-    device: &Path,
-    dev: &Device,
-    format: &Format,
+    camera: &Opened,
     cfg: &Cameras,
     pool: Receiver<Vec<u8>>,
     shots: &SyncSender<Shot>,
     stop: &AtomicBool,
 ) -> Result<(), CaptureError> {
+    let Opened {
+        path: device,
+        dev,
+        format,
+    } = camera;
     let err = |what| {
         move |source| CaptureError::Device {
-            device: device.to_path_buf(),
+            device: device.clone(),
             what,
             source,
         }
@@ -145,8 +159,8 @@ fn stream(
 pub struct CameraService<'c> {
     cfg: &'c Cameras,
     service: String,
-    left: (Device, Format),
-    right: (Device, Format),
+    left: Opened,
+    right: Opened,
     // The port before the node that owns it, so it is dropped first.
     publisher: super::FramePublisher,
     _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc_threadsafe::Service>,
@@ -187,7 +201,6 @@ impl<'c> CameraService<'c> {
 
 fn run(svc: &CameraService<'_>, should_stop: impl Fn() -> bool) -> Result<(), CaptureError> {
     let (cfg, service, publisher) = (svc.cfg, svc.service.as_str(), &svc.publisher);
-    let ((left_dev, left_fmt), (right_dev, right_fmt)) = (&svc.left, &svc.right);
     // Tells the camera threads to finish; set on a stop request or an error.
     let halt = AtomicBool::new(false);
     let stop = &halt;
@@ -202,13 +215,13 @@ fn run(svc: &CameraService<'_>, should_stop: impl Fn() -> bool) -> Result<(), Ca
     std::thread::scope(|s| {
         let left = {
             let tx = shot_tx.clone();
-            let (dev, fmt, pool) = (left_dev, left_fmt, left_pool);
-            s.spawn(move || stream(Side::Left, &cfg.left, dev, fmt, cfg, pool, &tx, stop))
+            let (camera, pool) = (&svc.left, left_pool);
+            s.spawn(move || stream(Side::Left, camera, cfg, pool, &tx, stop))
         };
         let right = {
             let tx = shot_tx;
-            let (dev, fmt, pool) = (right_dev, right_fmt, right_pool);
-            s.spawn(move || stream(Side::Right, &cfg.right, dev, fmt, cfg, pool, &tx, stop))
+            let (camera, pool) = (&svc.right, right_pool);
+            s.spawn(move || stream(Side::Right, camera, cfg, pool, &tx, stop))
         };
         let mut pairer = Pairer::new(u64::from(cfg.pairing_tolerance_us));
         let mut pending: [Option<Vec<u8>>; 2] = [None, None];

@@ -16,11 +16,14 @@ pub enum Stage {
     Segment(super::segment::BenchArgs),
     /// Stereo: matcher time per frame on a pair, 1 and 2 threads (JSON).
     Stereo(super::stereo::BenchArgs),
+    /// The whole chain against twin ground truth, with the fusion ablation.
+    Plan(super::plan::BenchArgs),
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.stage {
         Stage::Segment(a) => super::segment::bench(a),
         Stage::Stereo(a) => super::stereo::bench(a),
+        Stage::Plan(a) => super::plan::bench(a),
     }
 }

@@ -70,11 +70,19 @@ impl Drop for Twin {
 
 fn stats(samples: &mut [f64]) -> StageStats {
     samples.sort_by(f64::total_cmp);
-    StageStats { median_ms: samples.get(samples.len() / 2).copied().unwrap_or(0.0), max_ms: samples.last().copied().unwrap_or(0.0) }
+    StageStats {
+        median_ms: samples.get(samples.len() / 2).copied().unwrap_or(0.0),
+        max_ms: samples.last().copied().unwrap_or(0.0),
+    }
 }
 
 fn cycle_stats(times: &[StageTimes]) -> std::collections::BTreeMap<&'static str, StageStats> {
-    let pick = |f: fn(&StageTimes) -> Duration| times.iter().map(|t| f(t).as_secs_f64() * 1e3).collect::<Vec<_>>();
+    let pick = |f: fn(&StageTimes) -> Duration| {
+        times
+            .iter()
+            .map(|t| f(t).as_secs_f64() * 1e3)
+            .collect::<Vec<_>>()
+    };
     [
         ("rectify", pick(|t| t.rectify)),
         ("stereo", pick(|t| t.stereo)),
@@ -100,7 +108,11 @@ fn layer_accuracy(world: &twin::world::World, plans: &[Vec<Face>]) -> (f64, f64)
         .collect();
     let (mut right, mut total, mut max_err) = (0usize, 0usize, 0.0f64);
     for face in plans.iter().flatten() {
-        let f = [f64::from(face.x_mm), f64::from(face.y_mm), f64::from(face.z_mm)];
+        let f = [
+            f64::from(face.x_mm),
+            f64::from(face.y_mm),
+            f64::from(face.z_mm),
+        ];
         let dist = |t: &[f64; 3]| (0..3).map(|i| (t[i] - f[i]).powi(2)).sum::<f64>();
         if let Some((top, layer)) = tops.iter().min_by(|a, b| dist(&a.0).total_cmp(&dist(&b.0))) {
             total += 1;
@@ -108,15 +120,25 @@ fn layer_accuracy(world: &twin::world::World, plans: &[Vec<Face>]) -> (f64, f64)
             max_err = max_err.max((top[2] - f[2]).abs());
         }
     }
-    (if total == 0 { 0.0 } else { 100.0 * right as f64 / total as f64 }, max_err)
+    (
+        if total == 0 {
+            0.0
+        } else {
+            100.0 * right as f64 / total as f64
+        },
+        max_err,
+    )
 }
 
 /// Collisions and the final tray count from the twin's event log.
 fn twin_outcome(events: &Path) -> anyhow::Result<(usize, u64)> {
-    let text = std::fs::read_to_string(events).with_context(|| format!("reading {}", events.display()))?;
+    let text =
+        std::fs::read_to_string(events).with_context(|| format!("reading {}", events.display()))?;
     let (mut collisions, mut tray) = (0, 0);
     for line in text.lines() {
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
         match v["event"].as_str() {
             Some("collision") => collisions += 1,
             Some("world") => tray = v["tray_count"].as_u64().unwrap_or(0),
@@ -126,7 +148,12 @@ fn twin_outcome(events: &Path) -> anyhow::Result<(usize, u64)> {
     Ok((collisions, tray))
 }
 
-fn start_twin(out: &Path, scene: &Path, speed: f64, service: &str) -> anyhow::Result<(Twin, PathBuf)> {
+fn start_twin(
+    out: &Path,
+    scene: &Path,
+    speed: f64,
+    service: &str,
+) -> anyhow::Result<(Twin, PathBuf)> {
     let link = out.join("dobot");
     let mut child = Command::new(std::env::current_exe()?)
         .arg("twin")
@@ -134,7 +161,14 @@ fn start_twin(out: &Path, scene: &Path, speed: f64, service: &str) -> anyhow::Re
         .arg(&link)
         .arg("--scene")
         .arg(scene)
-        .args(["--speed", &speed.to_string(), "--tool", "suction-cup", "--frames", service])
+        .args([
+            "--speed",
+            &speed.to_string(),
+            "--tool",
+            "suction-cup",
+            "--frames",
+            service,
+        ])
         .arg("--events")
         .arg(out.join("twin-events.jsonl"))
         .arg("--calib-out")
@@ -190,7 +224,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     config.budgets.segment_ms = 5_000;
     let rig = calib::StereoRig::load(&config.calibration.file)?;
 
-    println!("pickcell demo: {} workpieces in {}", world.in_bin().count(), scene.display());
+    println!(
+        "pickcell demo: {} workpieces in {}",
+        world.in_bin().count(),
+        scene.display()
+    );
     let stop = StopRequest::install().context("installing the signal handlers")?;
     let summary: Summary = controller::run(RunOptions {
         config,
@@ -222,5 +260,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::write(out.join("summary.json"), &json)?;
     println!("\n{json}");
     let emptied = summary.final_state == "Done" && tray_count as usize == world.cubes.len();
-    Ok(if emptied && collisions == 0 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(if emptied && collisions == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }

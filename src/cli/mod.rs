@@ -14,3 +14,4 @@ pub mod stereo;
 pub mod twin;
 pub mod twin_render;
 pub mod bench;
+pub mod plan;

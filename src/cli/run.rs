@@ -38,5 +38,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         stop: Box::new(move || stop.requested()),
     })?;
     tracing::info!(?summary, "stopped");
-    Ok(if summary.final_state == "Done" { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(if summary.final_state == "Done" {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }

@@ -14,7 +14,9 @@ use anyhow::{bail, Context};
 use calib::StereoRig;
 
 use crate::arm::{Arm, ArmTimeouts};
-use crate::cell::{Action, Cell, CellConfig, Command, Event, Millis, Notify, Record, State, ToolKind};
+use crate::cell::{
+    Action, Cell, CellConfig, Command, Event, Millis, Notify, Record, State, ToolKind,
+};
 use crate::config::{self, Config};
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
 use crate::replay::record::{LogLimits, RotatingLog};
@@ -22,11 +24,14 @@ use crate::service::production_log::{self, ProductionLog};
 use crate::service::{notify, state_dir, watchdog::Watchdog};
 use arm_link::ArmLink;
 pub use perceiver::Face;
-use perceiver::{Job, Outcome, PickGeometry, Perceiver};
+use perceiver::{Job, Outcome, Perceiver, PickGeometry};
 
 /// Every event into the cell is recorded for `pickcell replay`: at most
 /// 8 files of 16 MiB in the state directory's `events/`.
-const EVENT_LOG_LIMITS: LogLimits = LogLimits { max_bytes: 16 << 20, max_files: 8 };
+const EVENT_LOG_LIMITS: LogLimits = LogLimits {
+    max_bytes: 16 << 20,
+    max_files: 8,
+};
 
 /// How the controller is run.
 pub struct RunOptions {
@@ -110,7 +115,9 @@ fn production_record(record: &Record) -> Option<production_log::Record> {
             y_mm: mm(target.pose.y_um),
             attempts: u32::from(*attempts),
         },
-        Record::Fault { cause, state } => production_log::Record::Fault { reason: format!("{cause:?} in {state:?}") },
+        Record::Fault { cause, state } => production_log::Record::Fault {
+            reason: format!("{cause:?} in {state:?}"),
+        },
         Record::Stuck { .. } | Record::BinEmpty { .. } => return None,
     })
 }
@@ -118,7 +125,14 @@ fn production_record(record: &Record) -> Option<production_log::Record> {
 /// Run the cell until the bin is empty, a stop is requested, or a fault
 /// stays unacknowledged past the stop request.
 pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
-    let RunOptions { config, rig, model, autostart, report, stop } = options;
+    let RunOptions {
+        config,
+        rig,
+        model,
+        autostart,
+        report,
+        stop,
+    } = options;
     let tool = tool_of(&config);
     let state = state_dir::open(&config.service.state_dir)?;
     let (production, totals) = ProductionLog::open(&state).context("opening the production log")?;
@@ -126,7 +140,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
 
     let mut arm = Arm::open(&config.arm.serial, arm_timeouts(&config.arm.timeouts))
         .with_context(|| format!("opening the arm at {}", config.arm.serial.display()))?;
-    let ready = ArmLink::prepare(&mut arm, tool, &config.speeds, Duration::from_secs(3)).context("preparing the arm")?;
+    let ready = ArmLink::prepare(&mut arm, tool, &config.speeds, Duration::from_secs(3))
+        .context("preparing the arm")?;
 
     let (jobs_tx, jobs) = mpsc::channel::<Job>();
     let (outcomes_tx, outcomes) = mpsc::channel::<Outcome>();
@@ -135,7 +150,8 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let start = Instant::now();
     let now = || Millis(start.elapsed().as_millis() as u64);
     let mut cell = Cell::new(cell_config(&config), now());
-    let mut recorder = RotatingLog::open(&state.join("events"), EVENT_LOG_LIMITS, &cell).context("opening the event log")?;
+    let mut recorder = RotatingLog::open(&state.join("events"), EVENT_LOG_LIMITS, &cell)
+        .context("opening the event log")?;
     let mut io = Io {
         arm,
         link: ArmLink::default(),
@@ -144,6 +160,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         watchdog: Watchdog::from_env(),
         speeds: config.speeds.clone(),
         verifying: false,
+        skipped: perceiver::Skipped::new(),
     };
     let mut summary = Summary {
         final_state: String::new(),
@@ -174,6 +191,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                 actions.push(action);
             }
             recorder.record(t, &event, &actions, &cell)?;
+            io.note_skipped(&cell);
             for action in &actions {
                 io.execute(action)?;
             }
@@ -213,8 +231,17 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         }
         while let Ok(outcome) = outcomes.try_recv() {
             match outcome {
-                Outcome::Frame { seq } => pending.push(Event::FrameArrived { seq, captured: now() }),
-                Outcome::Perceived { frame_seq, in_bin, occupied, times, report } => {
+                Outcome::Frame { seq } => pending.push(Event::FrameArrived {
+                    seq,
+                    captured: now(),
+                }),
+                Outcome::Perceived {
+                    frame_seq,
+                    in_bin,
+                    occupied,
+                    times,
+                    report,
+                } => {
                     if let Some((table, faces)) = report {
                         println!("\n{table}");
                         summary.plans.push(faces);
@@ -224,11 +251,28 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                     }
                     last_in_bin = in_bin;
                     summary.cycle_times.push(times);
-                    pending.push(Event::Perceived { frame_seq, in_bin, in_tray, occupied });
+                    pending.push(Event::Perceived {
+                        frame_seq,
+                        in_bin,
+                        in_tray,
+                        occupied,
+                    });
                 }
-                Outcome::Planned { epoch, frame_seq, pick } => pending.push(match pick {
-                    Ok(target) => Event::PlanReady { epoch, frame_seq, target },
-                    Err(reason) => Event::NothingPickable { epoch, frame_seq, reason },
+                Outcome::Planned {
+                    epoch,
+                    frame_seq,
+                    pick,
+                } => pending.push(match pick {
+                    Ok(target) => Event::PlanReady {
+                        epoch,
+                        frame_seq,
+                        target,
+                    },
+                    Err(reason) => Event::NothingPickable {
+                        epoch,
+                        frame_seq,
+                        reason,
+                    },
                 }),
                 Outcome::Overrun(stage) => pending.push(Event::Overrun { stage }),
                 Outcome::Failed(why) => tracing::warn!("perception: {why}"),
@@ -279,7 +323,9 @@ fn spawn_perceiver(
         edge_mm: config.workpiece.edge_mm,
     };
     let b = &config.budgets;
-    let budget = Duration::from_millis(u64::from(b.rectify_ms + b.stereo_ms + b.segment_ms + b.fuse_ms + b.plan_ms));
+    let budget = Duration::from_millis(u64::from(
+        b.rectify_ms + b.stereo_ms + b.segment_ms + b.fuse_ms + b.plan_ms,
+    ));
     let perceiver = Perceiver {
         subscriber,
         perception,
@@ -289,7 +335,9 @@ fn spawn_perceiver(
         budget,
         report,
     };
-    Ok(std::thread::Builder::new().name("perception".into()).spawn(move || perceiver.serve(jobs, out))?)
+    Ok(std::thread::Builder::new()
+        .name("perception".into())
+        .spawn(move || perceiver.serve(jobs, out))?)
 }
 
 /// Where the cell's actions go.
@@ -302,14 +350,26 @@ struct Io {
     speeds: config::Speeds,
     /// The last Perceive verifies a pick.
     verifying: bool,
+    /// The cell's skipped workpieces, as of the last event.
+    skipped: perceiver::Skipped,
 }
 
 impl Io {
+    fn note_skipped(&mut self, cell: &Cell) {
+        if cell.skipped().len() != self.skipped.len() {
+            let mm = |um: i32| um as f32 / 1000.0;
+            self.skipped = cell.skipped().iter().map(|t| [mm(t.pose.x_um), mm(t.pose.y_um)]).collect();
+        }
+    }
+
     fn execute(&mut self, action: &Action) -> anyhow::Result<()> {
         let perception_gone = |_| anyhow::anyhow!("the perception thread stopped");
         match *action {
             Action::Home { id } => self.link.home(&mut self.arm, id)?,
-            Action::MoveTo { id, pose, mode } => self.link.move_to(&mut self.arm, id, pose, mode, &self.speeds)?,
+            Action::MoveTo { id, pose, mode } => {
+                self.link
+                    .move_to(&mut self.arm, id, pose, mode, &self.speeds)?
+            }
             Action::Tool { id, tool, on } => self.link.tool(&mut self.arm, id, tool, on)?,
             Action::SafeStop => {
                 tracing::warn!("safe stop");
@@ -318,13 +378,20 @@ impl Io {
             Action::RequestFrame => self.jobs.send(Job::Capture).map_err(perception_gone)?,
             Action::Perceive { frame_seq, check } => {
                 self.verifying = check.is_some();
-                self.jobs.send(Job::Perceive { frame_seq, check }).map_err(perception_gone)?
+                self.jobs
+                    .send(Job::Perceive { frame_seq, check })
+                    .map_err(perception_gone)?
             }
-            Action::Plan { frame_seq, epoch } => self.jobs.send(Job::Plan { frame_seq, epoch }).map_err(perception_gone)?,
+            Action::Plan { frame_seq, epoch } => {
+                let skipped = self.skipped.clone();
+                self.jobs.send(Job::Plan { frame_seq, epoch, skipped }).map_err(perception_gone)?
+            }
             Action::Log(record) => {
                 tracing::info!(?record, "cell");
                 if let Some(r) = production_record(&record) {
-                    self.production.append(r).context("committing to the production log")?;
+                    self.production
+                        .append(r)
+                        .context("committing to the production log")?;
                 }
             }
             Action::Notify(Notify::Ready) => notify::ready("picking")?,

@@ -5,7 +5,6 @@
 use std::sync::mpsc::{Receiver, Sender};
 use std::time::Duration;
 
-
 use crate::camera::frame::PixelFormat;
 use crate::camera::subscriber::{FrameSample, StereoSubscriber};
 use crate::cell::{NoPickReason, PickTarget, Pose, Stage, ToolKind};
@@ -14,20 +13,29 @@ use crate::plan::select::{Choice, NoPick};
 use crate::plan::{table, Plan};
 
 /// What the control loop asks of the perception thread.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub enum Job {
     /// Get a pair captured after now.
     Capture,
     /// Perceive the held pair; `check` is a pick being verified.
-    Perceive { frame_seq: u64, check: Option<PickTarget> },
-    /// Turn the held pair's plan into a pick for `epoch`.
-    Plan { frame_seq: u64, epoch: u32 },
+    Perceive {
+        frame_seq: u64,
+        check: Option<PickTarget>,
+    },
+    /// Turn the held pair's plan into a pick for `epoch`, never at the
+    /// places of workpieces the cell gave up on.
+    Plan { frame_seq: u64, epoch: u32, skipped: Skipped },
 }
+
+/// Places (cell frame x, y, mm) of the workpieces the cell gave up on.
+pub type Skipped = heapless::Vec<[f32; 2], { crate::cell::MAX_SKIPPED }>;
 
 /// What it reports back.
 #[derive(Debug)]
 pub enum Outcome {
-    Frame { seq: u64 },
+    Frame {
+        seq: u64,
+    },
     Perceived {
         frame_seq: u64,
         in_bin: u16,
@@ -36,7 +44,11 @@ pub enum Outcome {
         /// With `report`: the plan table and its located faces.
         report: Option<(String, Vec<Face>)>,
     },
-    Planned { epoch: u32, frame_seq: u64, pick: Result<PickTarget, NoPickReason> },
+    Planned {
+        epoch: u32,
+        frame_seq: u64,
+        pick: Result<PickTarget, NoPickReason>,
+    },
     Overrun(Stage),
     /// No pair within the frame timeout, or a broken frame.
     Failed(String),
@@ -84,7 +96,13 @@ fn faces(plan: &Plan) -> Vec<Face> {
         .iter()
         .filter_map(|r| {
             let f = r.face()?;
-            Some(Face { no: r.no, x_mm: f.centre_mm[0], y_mm: f.centre_mm[1], z_mm: f.z_mm, layer: r.layer? })
+            Some(Face {
+                no: r.no,
+                x_mm: f.centre_mm[0],
+                y_mm: f.centre_mm[1],
+                z_mm: f.z_mm,
+                layer: r.layer?,
+            })
         })
         .collect()
 }
@@ -103,8 +121,12 @@ impl Perceiver {
                     held = None;
                     self.capture(&mut held)
                 }
-                Job::Perceive { frame_seq, check } => self.perceive(held.as_ref(), frame_seq, check, &out),
-                Job::Plan { frame_seq, epoch } => {
+                Job::Perceive { frame_seq, check } => {
+                    self.perceive(held.as_ref(), frame_seq, check, &out)
+                }
+                Job::Plan { frame_seq, epoch, skipped } => {
+                    let within = self.geometry.same_workpiece_mm as f32;
+                    self.perception.exclude(&skipped, within);
                     Outcome::Planned { epoch, frame_seq, pick: self.pick(self.perception.plan()) }
                 }
             };
@@ -116,7 +138,11 @@ impl Perceiver {
 
     fn capture(&mut self, held: &mut Option<FrameSample>) -> Outcome {
         // Pairs already waiting were captured before the request: stale.
-        match self.subscriber.receive().and_then(|_| self.subscriber.request()) {
+        match self
+            .subscriber
+            .receive()
+            .and_then(|_| self.subscriber.request())
+        {
             Ok(()) => {}
             Err(e) => return Outcome::Failed(e.to_string()),
         }
@@ -131,15 +157,27 @@ impl Perceiver {
         }
     }
 
-    fn perceive(&mut self, held: Option<&FrameSample>, frame_seq: u64, check: Option<PickTarget>, out: &Sender<Outcome>) -> Outcome {
+    fn perceive(
+        &mut self,
+        held: Option<&FrameSample>,
+        frame_seq: u64,
+        check: Option<PickTarget>,
+        out: &Sender<Outcome>,
+    ) -> Outcome {
         let Some(sample) = held.filter(|s| s.payload().header.sequence == frame_seq) else {
             return Outcome::Failed(format!("frame {frame_seq} is no longer held"));
         };
         let frame = sample.payload();
         if PixelFormat::from_u32(frame.header.pixel_format) != Some(PixelFormat::Mono8) {
-            return Outcome::Failed(format!("frame {frame_seq}: pixel format {} is not Mono8", frame.header.pixel_format));
+            return Outcome::Failed(format!(
+                "frame {frame_seq}: pixel format {} is not Mono8",
+                frame.header.pixel_format
+            ));
         }
-        if let Err(e) = self.perception.perceive(frame.left_image(), frame.right_image()) {
+        if let Err(e) = self
+            .perception
+            .perceive(frame.left_image(), frame.right_image())
+        {
             return Outcome::Failed(format!("frame {frame_seq}: {e}"));
         }
         let plan = self.perception.plan();
@@ -152,7 +190,10 @@ impl Perceiver {
         // uncovered.
         let g = self.geometry;
         let occupied = check.is_some_and(|t| {
-            let (x, y) = (f64::from(t.pose.x_um) / 1000.0, f64::from(t.pose.y_um) / 1000.0);
+            let (x, y) = (
+                f64::from(t.pose.x_um) / 1000.0,
+                f64::from(t.pose.y_um) / 1000.0,
+            );
             let z = f64::from(t.pose.z_um) / 1000.0 + g.grasp_depth_mm - g.stage_z_mm;
             plan.rows.iter().filter_map(|r| r.face()).any(|f| {
                 let beside = (f64::from(f.centre_mm[0]) - x).hypot(f64::from(f.centre_mm[1]) - y);
@@ -171,7 +212,11 @@ impl Perceiver {
     fn pick(&self, plan: &Plan) -> Result<PickTarget, NoPickReason> {
         match &plan.choice {
             Choice::Pick(pick) => {
-                let row = plan.rows.iter().find(|r| r.no == pick.no).ok_or(NoPickReason::Unreachable)?;
+                let row = plan
+                    .rows
+                    .iter()
+                    .find(|r| r.no == pick.no)
+                    .ok_or(NoPickReason::Unreachable)?;
                 let face = row.face().ok_or(NoPickReason::Unreachable)?;
                 let g = &self.geometry;
                 let z = g.stage_z_mm + f64::from(face.z_mm) - g.grasp_depth_mm;

@@ -34,6 +34,8 @@ pub enum Why {
     Blocked,
     /// The gripper's jaws do not fit this size of cube.
     ToolDoesNotFit,
+    /// The cell gave up on the workpiece at this place after failed grasps.
+    Skipped,
 }
 
 impl fmt::Display for Why {
@@ -58,6 +60,7 @@ impl fmt::Display for Why {
             } => write!(f, "tilted {tilt_deg:.0} deg, limit {limit_deg:.0}"),
             Why::Blocked => f.write_str("blocked"),
             Why::ToolDoesNotFit => f.write_str("the gripper does not fit this cube"),
+            Why::Skipped => f.write_str("given up after failed grasps"),
         }
     }
 }
@@ -106,6 +109,7 @@ pub enum NoPick {
         no_depth: usize,
         no_angle: usize,
         tool_does_not_fit: usize,
+        skipped: usize,
     },
 }
 
@@ -119,6 +123,7 @@ impl fmt::Display for NoPick {
                 no_depth,
                 no_angle,
                 tool_does_not_fit,
+                skipped,
             } => {
                 let parts = [
                     (*blocked, "blocked"),
@@ -126,6 +131,7 @@ impl fmt::Display for NoPick {
                     (*no_depth, "too little depth"),
                     (*no_angle, "no angle"),
                     (*tool_does_not_fit, "too big or small for the gripper"),
+                    (*skipped, "given up after failed grasps"),
                 ];
                 let total: usize = parts.iter().map(|p| p.0).sum();
                 f.write_str("nothing can be picked safely:")?;
@@ -234,6 +240,7 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
             no_depth: count(|w| matches!(w, Why::NoDepth(_))),
             no_angle: count(|w| matches!(w, Why::NoAngle)),
             tool_does_not_fit: count(|w| matches!(w, Why::ToolDoesNotFit)),
+            skipped: count(|w| matches!(w, Why::Skipped)),
         });
     };
     let turn = match (tool, &row.contacts, row.angle_deg) {
@@ -388,6 +395,7 @@ mod tests {
                 no_depth: 1,
                 no_angle: 1,
                 tool_does_not_fit: 0,
+                skipped: 0,
             })
         );
         let Choice::None(why) = c else { panic!() };

@@ -69,8 +69,16 @@ fn a_step_keeps_both_sides() {
     let mut out = vec![0; w * h];
     m.compute(&left, &right, &mut out).unwrap();
     let y = 40;
-    assert!(out[y * w + 60].abs_diff(14 * 16) <= 2, "{}", out[y * w + 60]);
-    assert!(out[y * w + 130].abs_diff(30 * 16) <= 2, "{}", out[y * w + 130]);
+    assert!(
+        out[y * w + 60].abs_diff(14 * 16) <= 2,
+        "{}",
+        out[y * w + 60]
+    );
+    assert!(
+        out[y * w + 130].abs_diff(30 * 16) <= 2,
+        "{}",
+        out[y * w + 130]
+    );
 }
 
 #[test]

@@ -1,0 +1,648 @@
+//! `pickcell plan`: the whole perception chain on one raw stereo pair, and
+//! `pickcell bench plan`: its accuracy against the twin's ground truth,
+//! with the fusion ablation (stereo alone, mean, mode, plane).
+
+use std::collections::VecDeque;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use calib::StereoRig;
+use twin::render::output::render_pair;
+use twin::render::{RenderConfig, Renderer};
+use twin::world::World;
+
+use crate::config::Config;
+use crate::perception::{Perception, PerceptionSettings, StageTimes};
+use crate::plan::{overlay, table, Plan, Planner};
+use crate::vision::corners::GrayView;
+use crate::vision::depth::Reprojector;
+use crate::vision::fuse::{DepthMethod, DisparityView};
+use crate::vision::layers::layer_of;
+
+/// The shipped model, relative to the repository root.
+const DEFAULT_MODEL: &str = "models/segment.onnx";
+
+/// Plan one raw stereo pair: rectify, stereo, segment, fuse, corners, plan.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Raw left image (PNG; colour is converted to grey).
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Raw right image (PNG).
+    #[arg(long)]
+    pub right: PathBuf,
+    /// Stereo calibration (calib.toml).
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// Cell configuration (pickcell.toml); default: the built-in defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Segmentation model; default: the configuration's, or
+    /// models/segment.onnx without --config.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Print the plan as JSON lines instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write an overlay PNG (rectified-left coordinates): masks, numbers,
+    /// corners and the chosen workpiece.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+}
+
+fn load_gray(path: &Path) -> anyhow::Result<image::GrayImage> {
+    Ok(image::open(path)
+        .with_context(|| format!("reading image {}", path.display()))?
+        .to_luma8())
+}
+
+fn load_config(path: Option<&Path>, model: Option<&Path>) -> anyhow::Result<(Config, PathBuf)> {
+    let config = match path {
+        Some(p) => Config::load(p).with_context(|| format!("loading {}", p.display()))?,
+        None => Config::default(),
+    };
+    let model = match (model, path) {
+        (Some(m), _) => m.to_path_buf(),
+        (None, Some(_)) => config.segment.model.clone(),
+        (None, None) => PathBuf::from(DEFAULT_MODEL),
+    };
+    Ok((config, model))
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn times_line(t: &StageTimes) -> String {
+    format!(
+        "times: rectify {:.1} ms, stereo {:.1} ms, segment {:.1} ms, plan {:.1} ms, total {:.1} ms",
+        ms(t.rectify),
+        ms(t.stereo),
+        ms(t.segment),
+        ms(t.plan),
+        ms(t.total())
+    )
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let (config, model) = load_config(args.config.as_deref(), args.model.as_deref())?;
+    let rig = StereoRig::load(&args.calib)
+        .with_context(|| format!("loading calibration {}", args.calib.display()))?;
+    let left = load_gray(&args.left)?;
+    let right = load_gray(&args.right)?;
+    for (path, img) in [(&args.left, &left), (&args.right, &right)] {
+        if img.dimensions() != (rig.left.width, rig.left.height) {
+            anyhow::bail!(
+                "{} is {}x{} px, the calibration {} is {}x{} px",
+                path.display(),
+                img.width(),
+                img.height(),
+                args.calib.display(),
+                rig.left.width,
+                rig.left.height
+            );
+        }
+    }
+    let settings = PerceptionSettings::from_config(&config, &rig);
+    let mut perception = Perception::new(&rig, settings, &model)
+        .with_context(|| format!("setting up perception with model {}", model.display()))?;
+    let plan = perception.perceive(left.as_raw(), right.as_raw())?.clone();
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        table::write_json_lines(&plan, &mut out)?;
+    } else {
+        write!(out, "{}", table::table(&plan))?;
+    }
+    if let Some(path) = &args.overlay {
+        let (w, h) = perception.size();
+        let image = GrayView::new(w, h, perception.rectified_left()).expect("sized at start-up");
+        overlay::render(
+            image,
+            perception.instances(),
+            &plan,
+            perception.planner().corners(),
+        )
+        .save(path)
+        .with_context(|| format!("writing overlay {}", path.display()))?;
+    }
+    // With --json stdout stays pure JSON lines.
+    if args.json {
+        eprintln!("{}", times_line(&perception.times()));
+    } else {
+        writeln!(out, "{}", times_line(&perception.times()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Accuracy of the whole chain on rendered twin scenes, against their
+/// ground truth, with the fusion ablation.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Directory of scene files (*.toml), e.g. config/scenes.
+    #[arg(long)]
+    pub scenes: Option<PathBuf>,
+    /// Also this many generated held-out scenes (5 and 10 mm cubes, 1-3
+    /// layers).
+    #[arg(long, default_value_t = 0)]
+    pub random: u32,
+    /// Seed of the generated scenes (their generator seeds are
+    /// 7_000_000 + 1000 * seed + i, apart from the training data's).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Cell configuration; default: the built-in defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Segmentation model; default as for `pickcell plan`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Print one line per scene.
+    #[arg(long)]
+    pub verbose: bool,
+}
+
+/// A generated held-out scene: `i` decides size, count and layers.
+pub fn random_scene(seed: u64, i: u32) -> anyhow::Result<World> {
+    let edge = if i % 2 == 0 { 10.0 } else { 5.0 };
+    let layers = 1 + i % 3;
+    let count = layers * 2 + (i / 3) % 5;
+    let text = format!(
+        "[generate]\ncount = {count}\nedge_mm = {edge:.1}\nlayers = {layers}\nseed = {}\n",
+        7_000_000 + 1000 * seed + u64::from(i)
+    );
+    Ok(twin::scene::parse(&text, &format!("random scene {i}"))?)
+}
+
+/// A visible cube's ground truth.
+#[derive(Debug, Clone, Copy)]
+pub struct TruthFace {
+    pub id: u32,
+    pub edge_mm: f32,
+    pub centre_mm: [f32; 3],
+    pub layer: u32,
+    pub yaw_deg: f32,
+}
+
+/// One detection matched to a truth face.
+#[derive(Debug, Clone, Copy)]
+pub struct Match {
+    pub truth: TruthFace,
+    pub centre_mm: [f32; 3],
+    pub layer: u32,
+    pub angle_deg: Option<f32>,
+}
+
+/// Detections against the visible truth of one scene.
+#[derive(Debug, Clone, Default)]
+pub struct SceneScore {
+    pub visible: usize,
+    pub detections: usize,
+    pub matches: Vec<Match>,
+}
+
+/// Greedy nearest matching in 3-D: closest pairs first, each side once,
+/// only within half the cube's edge.
+fn match_faces(truth: &[TruthFace], found: &[([f32; 3], u32, Option<f32>)]) -> SceneScore {
+    let mut pairs = Vec::new();
+    for (i, t) in truth.iter().enumerate() {
+        for (j, f) in found.iter().enumerate() {
+            let d = (0..3)
+                .map(|k| (t.centre_mm[k] - f.0[k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            if d <= t.edge_mm / 2.0 {
+                pairs.push((d, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut t_used, mut f_used) = (vec![false; truth.len()], vec![false; found.len()]);
+    let mut matches = Vec::new();
+    for (_, i, j) in pairs {
+        if !t_used[i] && !f_used[j] {
+            t_used[i] = true;
+            f_used[j] = true;
+            let (centre_mm, layer, angle_deg) = found[j];
+            matches.push(Match {
+                truth: truth[i],
+                centre_mm,
+                layer,
+                angle_deg,
+            });
+        }
+    }
+    SceneScore {
+        visible: truth.len(),
+        detections: found.len(),
+        matches,
+    }
+}
+
+/// The plan's fused rows as (centre, layer, angle).
+fn plan_faces(plan: &Plan) -> Vec<([f32; 3], u32, Option<f32>)> {
+    plan.rows
+        .iter()
+        .filter_map(|r| {
+            let f = r.face()?;
+            Some((
+                [f.centre_mm[0], f.centre_mm[1], f.z_mm],
+                r.layer?,
+                r.angle_deg,
+            ))
+        })
+        .collect()
+}
+
+/// Stereo alone: 4-connected regions of valid points above the floor whose
+/// neighbours differ by less than `step_mm` in z; each region of at least
+/// `min_pixels` is one face at its median z and mean x, y. Without masks
+/// there is no size class, so the layer uses `edge_mm`.
+fn stereo_faces(
+    disparity: &[u16],
+    width: usize,
+    map: &Reprojector,
+    edge_mm: f32,
+    min_pixels: usize,
+) -> Vec<([f32; 3], u32, Option<f32>)> {
+    const STEP_MM: f64 = 1.0;
+    let floor_mm = f64::from(edge_mm) / 2.0;
+    let points: Vec<Option<[f64; 3]>> = disparity
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| {
+            let p = map.cell_point((i % width) as f64, (i / width) as f64, d)?;
+            (p.z > floor_mm && p.z < 150.0).then_some([p.x, p.y, p.z])
+        })
+        .collect();
+    let height = disparity.len() / width;
+    let mut seen = vec![false; points.len()];
+    let mut queue = VecDeque::new();
+    let mut faces = Vec::new();
+    for start in 0..points.len() {
+        if seen[start] || points[start].is_none() {
+            continue;
+        }
+        seen[start] = true;
+        queue.push_back(start);
+        let mut region = Vec::new();
+        while let Some(i) = queue.pop_front() {
+            let p = points[i].expect("queued points are valid");
+            region.push(p);
+            let (u, v) = (i % width, i / width);
+            let mut near = Vec::with_capacity(4);
+            if u > 0 {
+                near.push(i - 1);
+            }
+            if u + 1 < width {
+                near.push(i + 1);
+            }
+            if v > 0 {
+                near.push(i - width);
+            }
+            if v + 1 < height {
+                near.push(i + width);
+            }
+            for j in near {
+                if let Some(q) = points[j] {
+                    if !seen[j] && (q[2] - p[2]).abs() < STEP_MM {
+                        seen[j] = true;
+                        queue.push_back(j);
+                    }
+                }
+            }
+        }
+        if region.len() < min_pixels {
+            continue;
+        }
+        let n = region.len() as f64;
+        let x = region.iter().map(|p| p[0]).sum::<f64>() / n;
+        let y = region.iter().map(|p| p[1]).sum::<f64>() / n;
+        let mut zs: Vec<f64> = region.iter().map(|p| p[2]).collect();
+        zs.sort_by(f64::total_cmp);
+        let z = zs[zs.len() / 2] as f32;
+        faces.push(([x as f32, y as f32, z], layer_of(z, edge_mm), None));
+    }
+    faces
+}
+
+/// Scores of one scene: the whole chain, then each ablation variant.
+pub struct SceneResult {
+    pub chain: SceneScore,
+    pub capture_to_plan: Duration,
+    /// Stereo alone, mean, mode, plane.
+    pub ablation: [SceneScore; 4],
+}
+
+pub const VARIANTS: [&str; 4] = [
+    "stereo alone",
+    "masks + mean",
+    "masks + mode",
+    "masks + plane",
+];
+
+/// Renders scenes for one rig and scores the chain on them.
+pub struct Evaluator {
+    renderer: Renderer,
+    perception: Perception,
+    planners: [Planner; 3],
+    min_pixels: usize,
+}
+
+impl Evaluator {
+    pub fn new(config: &Config, model: &Path, rig: StereoRig) -> anyhow::Result<Evaluator> {
+        let settings = PerceptionSettings::from_config(config, &rig);
+        let min_pixels = settings.plan.fuse.min_valid_pixels;
+        let planner = |method| {
+            let mut p = settings.plan.clone();
+            p.fuse.method = method;
+            Planner::new(p)
+        };
+        let planners = [
+            planner(DepthMethod::Mean)?,
+            planner(DepthMethod::Mode)?,
+            planner(DepthMethod::Plane)?,
+        ];
+        let perception = Perception::new(&rig, settings, model)
+            .with_context(|| format!("setting up perception with model {}", model.display()))?;
+        let renderer = Renderer::new(rig, RenderConfig::default());
+        Ok(Evaluator {
+            renderer,
+            perception,
+            planners,
+            min_pixels,
+        })
+    }
+
+    pub fn rig(&self) -> &StereoRig {
+        self.renderer.rig()
+    }
+
+    pub fn run(&mut self, world: &World, noise_seed: u64) -> anyhow::Result<SceneResult> {
+        let pair = render_pair(&self.renderer, world, None, noise_seed);
+        // Visible truth: cubes in the bin showing enough top face to fuse.
+        let mut top_pixels = std::collections::HashMap::<u16, usize>::new();
+        for &id in &pair.truth.top_face {
+            if id != 0 {
+                *top_pixels.entry(id).or_default() += 1;
+            }
+        }
+        let truth: Vec<TruthFace> = pair
+            .file
+            .cubes
+            .iter()
+            .filter(|c| c.place == "bin")
+            .filter(|c| top_pixels.get(&(c.id as u16)).copied().unwrap_or(0) >= self.min_pixels)
+            .map(|c| TruthFace {
+                id: c.id,
+                edge_mm: c.edge_mm as f32,
+                centre_mm: c.top_face_centre_mm.map(|v| v as f32),
+                layer: c.layer,
+                yaw_deg: c.yaw_deg as f32,
+            })
+            .collect();
+        let started = Instant::now();
+        let plan = self.perception.perceive(&pair.left, &pair.right)?;
+        let capture_to_plan = started.elapsed();
+        let chain = match_faces(&truth, &plan_faces(plan));
+        let (w, h) = self.perception.size();
+        let image =
+            GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
+        let disparity =
+            DisparityView::new(w, h, self.perception.disparity()).expect("sized at start-up");
+        let mut scores = Vec::with_capacity(4);
+        let edge = truth.first().map_or(10.0, |t| t.edge_mm);
+        scores.push(match_faces(
+            &truth,
+            &stereo_faces(
+                self.perception.disparity(),
+                w,
+                self.perception.point_map(),
+                edge,
+                self.min_pixels,
+            ),
+        ));
+        let mut plan = Plan::default();
+        for planner in &mut self.planners {
+            planner.plan(
+                image,
+                &disparity,
+                self.perception.point_map(),
+                self.perception.instances(),
+                &mut plan,
+            )?;
+            scores.push(match_faces(&truth, &plan_faces(&plan)));
+        }
+        let ablation: [SceneScore; 4] = scores.try_into().expect("four variants");
+        Ok(SceneResult {
+            chain,
+            capture_to_plan,
+            ablation,
+        })
+    }
+}
+
+/// Figures over a set of scenes.
+#[derive(Debug, Default)]
+pub struct Summary {
+    pub scenes: usize,
+    pub visible: usize,
+    pub detections: usize,
+    pub matched: usize,
+    pub layer_exact: usize,
+    pub el_over_al_sum: f64,
+    pub max_z: f32,
+    pub sum_z: f64,
+    pub max_xy: f32,
+    pub sum_xy: f64,
+    pub max_angle: f32,
+    pub times: Vec<Duration>,
+}
+
+impl Summary {
+    pub fn add(&mut self, s: &SceneScore) {
+        self.scenes += 1;
+        self.visible += s.visible;
+        self.detections += s.detections;
+        for m in &s.matches {
+            self.matched += 1;
+            self.layer_exact += usize::from(m.layer == m.truth.layer);
+            self.el_over_al_sum += f64::from(m.layer) / f64::from(m.truth.layer.max(1));
+            let dz = (m.centre_mm[2] - m.truth.centre_mm[2]).abs();
+            let dxy = (m.centre_mm[0] - m.truth.centre_mm[0])
+                .hypot(m.centre_mm[1] - m.truth.centre_mm[1]);
+            self.max_z = self.max_z.max(dz);
+            self.sum_z += f64::from(dz);
+            self.max_xy = self.max_xy.max(dxy);
+            self.sum_xy += f64::from(dxy);
+            if let Some(a) = m.angle_deg {
+                self.max_angle = self
+                    .max_angle
+                    .max(crate::vision::angle::error_mod90(a, m.truth.yaw_deg));
+            }
+        }
+    }
+
+    fn share(n: usize, of: usize) -> f64 {
+        n as f64 / of.max(1) as f64 * 100.0
+    }
+
+    pub fn layer_exact_percent(&self) -> f64 {
+        Self::share(self.layer_exact, self.matched)
+    }
+
+    pub fn recall_percent(&self) -> f64 {
+        Self::share(self.matched, self.visible)
+    }
+
+    pub fn precision_percent(&self) -> f64 {
+        Self::share(self.matched, self.detections)
+    }
+
+    pub fn mean_z(&self) -> f64 {
+        self.sum_z / self.matched.max(1) as f64
+    }
+
+    pub fn mean_xy(&self) -> f64 {
+        self.sum_xy / self.matched.max(1) as f64
+    }
+
+    fn el_al(&self) -> f64 {
+        self.el_over_al_sum / self.matched.max(1) as f64 * 100.0
+    }
+}
+
+fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
+    let mut times = chain.times.clone();
+    times.sort();
+    let median = times.get(times.len() / 2).copied().unwrap_or_default();
+    let max = times.last().copied().unwrap_or_default();
+    println!(
+        "## {name}: {} scenes, {} visible top faces",
+        chain.scenes, chain.visible
+    );
+    println!("| layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | max dxy mm | mean dxy mm | max angle err deg | recall % | precision % | capture-to-plan median / max ms |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} |",
+        chain.layer_exact_percent(),
+        chain.el_al(),
+        chain.max_z,
+        chain.mean_z(),
+        chain.max_xy,
+        chain.mean_xy(),
+        chain.max_angle,
+        chain.recall_percent(),
+        chain.precision_percent(),
+        ms(median),
+        ms(max)
+    );
+    println!();
+    println!("| ablation | layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | max dxy mm | recall % | precision % |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (variant, s) in VARIANTS.iter().zip(ablation) {
+        println!(
+            "| {variant} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} |",
+            s.layer_exact_percent(),
+            s.el_al(),
+            s.max_z,
+            s.mean_z(),
+            s.max_xy,
+            s.recall_percent(),
+            s.precision_percent()
+        );
+    }
+    println!();
+}
+
+/// The reference rig for `world`, as `pickcell twin render` uses it.
+fn rig_key(world: &World) -> [u64; 3] {
+    [
+        world.bin.centre_mm[0].to_bits(),
+        world.bin.centre_mm[1].to_bits(),
+        world.stage_z_mm.to_bits(),
+    ]
+}
+
+pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    let (config, model) = load_config(args.config.as_deref(), args.model.as_deref())?;
+    let mut sets: Vec<(String, Vec<(String, World)>)> = Vec::new();
+    if let Some(dir) = &args.scenes {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("listing {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        let worlds = files
+            .iter()
+            .map(|p| Ok((p.display().to_string(), twin::scene::load(p)?)))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        sets.push((format!("scene files in {}", dir.display()), worlds));
+    }
+    if args.random > 0 {
+        let worlds = (0..args.random)
+            .map(|i| Ok((format!("random {i}"), random_scene(args.seed, i)?)))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        sets.push((
+            format!(
+                "{} random held-out scenes (seed {})",
+                args.random, args.seed
+            ),
+            worlds,
+        ));
+    }
+    if sets.is_empty() {
+        anyhow::bail!("nothing to measure: give --scenes DIR and/or --random N");
+    }
+    let mut evaluator: Option<([u64; 3], Evaluator)> = None;
+    for (name, worlds) in &sets {
+        let mut chain = Summary::default();
+        let mut ablation: [Summary; 4] = Default::default();
+        for (i, (scene, world)) in worlds.iter().enumerate() {
+            let key = rig_key(world);
+            if evaluator.as_ref().is_none_or(|(k, _)| *k != key) {
+                let rig = super::twin_render::rig_for(world, None)?;
+                evaluator = Some((key, Evaluator::new(&config, &model, rig)?));
+            }
+            let (_, eval) = evaluator.as_mut().expect("set above");
+            let result = eval
+                .run(world, i as u64)
+                .with_context(|| format!("scene {scene}"))?;
+            if args.verbose {
+                for m in &result.chain.matches {
+                    let t = &m.truth;
+                    let dxy =
+                        (m.centre_mm[0] - t.centre_mm[0]).hypot(m.centre_mm[1] - t.centre_mm[1]);
+                    if m.layer != t.layer || dxy > 0.5 {
+                        println!(
+                            "  cube {} (edge {:.0}, layer {}, top {:.1},{:.1},{:.1}): found layer {} at {:.1},{:.1},{:.1}",
+                            t.id, t.edge_mm, t.layer, t.centre_mm[0], t.centre_mm[1], t.centre_mm[2],
+                            m.layer, m.centre_mm[0], m.centre_mm[1], m.centre_mm[2]
+                        );
+                    }
+                }
+                let mut one = Summary::default();
+                one.add(&result.chain);
+                println!(
+                    "{scene}: {}/{} found, layer {:.0} %, max dz {:.2} mm, max dxy {:.2} mm, max angle {:.1} deg, {:.1} ms",
+                    one.matched,
+                    one.visible,
+                    one.layer_exact_percent(),
+                    one.max_z,
+                    one.max_xy,
+                    one.max_angle,
+                    ms(result.capture_to_plan)
+                );
+            }
+            chain.add(&result.chain);
+            chain.times.push(result.capture_to_plan);
+            for (s, score) in ablation.iter_mut().zip(&result.ablation) {
+                s.add(score);
+            }
+        }
+        print_set(name, &chain, &ablation);
+    }
+    Ok(ExitCode::SUCCESS)
+}
