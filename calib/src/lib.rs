@@ -10,6 +10,9 @@
 
 use std::path::Path;
 
+pub mod opencv_yaml;
+pub mod ros_yaml;
+
 use nalgebra::{
     Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
 };
@@ -180,6 +183,41 @@ struct CalibFile {
     stage_z_mm: f64,
 }
 
+/// The part of a rig that OpenCV's and ROS's calibration files hold: the two
+/// cameras and the stereo extrinsics, not yet placed in the cell.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StereoCameras {
+    pub left: Camera,
+    pub right: Camera,
+    /// Maps left-camera coordinates into right-camera coordinates.
+    pub right_from_left: Isometry3<f64>,
+}
+
+impl StereoCameras {
+    /// The rig with these cameras, placed in the cell as `placement` is.
+    pub fn placed_as(self, placement: &StereoRig) -> StereoRig {
+        StereoRig {
+            left: self.left,
+            right: self.right,
+            right_from_left: self.right_from_left,
+            cell_from_left: placement.cell_from_left,
+            stage_z_mm: placement.stage_z_mm,
+        }
+    }
+}
+
+/// The text of a file, with the path shown as errors name it.
+pub(crate) fn read(path: &Path) -> Result<(String, String), CalibError> {
+    let shown = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((text, shown)),
+        Err(source) => Err(CalibError::Io {
+            path: shown,
+            source,
+        }),
+    }
+}
+
 /// A calibrated stereo rig placed in the cell.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StereoRig {
@@ -279,11 +317,7 @@ impl StereoRig {
     }
 
     pub fn load(path: &Path) -> Result<Self, CalibError> {
-        let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io {
-            path: shown.clone(),
-            source,
-        })?;
+        let (text, shown) = read(path)?;
         Self::from_toml_str(&text, &shown)
     }
 

@@ -36,6 +36,10 @@ pub struct RenderArgs {
     /// so that the arm blocks part of the view.
     #[arg(long, value_parser = parse_point, value_name = "X,Y,Z")]
     pub arm: Option<Point3<f64>>,
+    /// Render the pair this many times and report the fastest and the
+    /// median time (a benchmark on a busy machine).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub repeat: u32,
 }
 
 fn parse_point(text: &str) -> Result<Point3<f64>, String> {
@@ -79,16 +83,24 @@ pub fn run_render(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let arm = args.arm.map(|p| ArmOccluder {
         tool: Isometry3::new(p.coords, Vector3::zeros()),
     });
-    let started = Instant::now();
-    let pair = render_pair(&renderer, &world, arm.as_ref(), args.seed);
-    let rendered = started.elapsed();
+    let mut times = Vec::new();
+    let mut pair = None;
+    for _ in 0..args.repeat {
+        let started = Instant::now();
+        pair = Some(render_pair(&renderer, &world, arm.as_ref(), args.seed));
+        times.push(started.elapsed().as_secs_f64() * 1e3);
+    }
+    let pair = pair.expect("repeat is at least 1");
     write_pair(&args.out, &renderer, &world, &pair)?;
+    times.sort_by(f64::total_cmp);
     println!(
-        "rendered {} cubes into {} (pixel rays {:.0} ms, pair with truth {:.0} ms)",
+        "rendered {} cubes into {} (pixel rays {:.0} ms, pair with truth {:.0} ms fastest, {:.0} ms median of {})",
         world.cubes.len(),
         args.out.display(),
         rays.as_secs_f64() * 1e3,
-        rendered.as_secs_f64() * 1e3
+        times[0],
+        times[times.len() / 2],
+        times.len()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -6,6 +6,7 @@
 //! Pure computation: the caller supplies the rectified left image, the
 //! disparity, the point map and the instances.
 
+pub mod centre;
 pub mod contacts;
 pub mod overlay;
 pub mod select;
@@ -72,6 +73,8 @@ pub struct Row {
     /// The instance's id (the table's `No`).
     pub no: u32,
     pub class: CubeClass,
+    /// The fused face; its `centre_mm` is the whole face's centre
+    /// ([`centre::whole_face_centre`]) where the angle is known.
     pub depth: FaceDepth,
     /// Estimated layer (EL), when the face has a depth.
     pub layer: Option<u32>,
@@ -159,7 +162,7 @@ impl Planner {
         corners::assign_to_instances(&self.candidates, instances, &mut self.per_instance);
         plan.rows.clear();
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
-            let depth = self.fuser.fuse(inst, disparity, map)?;
+            let mut depth = self.fuser.fuse(inst, disparity, map)?;
             let image_angle = angle::estimate(
                 &self.params.angle,
                 image,
@@ -175,6 +178,16 @@ impl Planner {
                 (Some(face), Ok(a)) => cell_angle(face, a, map),
                 _ => None,
             };
+            // The tool goes to the whole face's centre, not the centroid of
+            // its visible part.
+            if let (FaceDepth::Fused(face), Some(a)) = (&mut depth, angle_deg) {
+                let edge = inst.class.edge_mm();
+                if let Some(c) =
+                    centre::whole_face_centre(face, a, edge, &inst.mask, disparity, map)
+                {
+                    face.centre_mm = c;
+                }
+            }
             plan.rows.push(Row {
                 no: inst.id,
                 class: inst.class,

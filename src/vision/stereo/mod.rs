@@ -19,6 +19,7 @@ pub mod simd;
 mod speckle;
 
 pub use crate::vision::fuse::INVALID_DISPARITY;
+pub use sgm::MAX_P2;
 use simd::Backend;
 
 /// Why a matcher could not be set up or run.
@@ -106,7 +107,7 @@ pub enum Paths {
 pub struct StereoParams {
     /// Penalty for a one-pixel disparity step along a path.
     pub p1: u16,
-    /// Penalty for a larger step (at most 512).
+    /// Penalty for a larger step (at most [`MAX_P2`], so that path costs fit a byte).
     pub p2: u16,
     pub paths: Paths,
     /// The best cost must beat every non-adjacent disparity by this margin,
@@ -180,11 +181,11 @@ impl StereoMatcher {
                 dmax: band.dmax,
             });
         }
-        if params.p2 > 512 || params.p1 > params.p2 {
+        if params.p2 > MAX_P2 || params.p1 > params.p2 {
             return Err(StereoError::BadParam {
                 name: "p1/p2",
                 message: format!(
-                    "need p1 <= p2 <= 512, got p1 = {}, p2 = {}",
+                    "need p1 <= p2 <= {MAX_P2}, got p1 = {}, p2 = {}",
                     params.p1, params.p2
                 ),
             });

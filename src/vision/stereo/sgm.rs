@@ -4,13 +4,16 @@
 //! [`PAD_COST`]), path costs are u16:
 //! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
 //!
-//! Two passes over the band keep a single aggregated volume `S`:
+//! Two passes over the band:
 //! - downwards: the paths from the row above (vertical, plus both
-//!   diagonals with 8 paths), left-to-right and right-to-left along the row;
-//! - upwards: the paths from the row below, added to `S` into a row buffer
-//!   (`S` is read once, never written back); the row is then complete, and
-//!   winner-take-all, uniqueness, subpixel and the left-right check run on
-//!   it at once.
+//!   diagonals with 8 paths), each stored in one byte per cost into the
+//!   volume `down`. A path cost is at most `C + P2 <= 62 + 193 = 255`, so the
+//!   bytes hold the real disparities exactly (padding lanes saturate, still
+//!   far above any real sum); half the memory traffic of a u16 volume.
+//! - upwards: per row, the stored paths, the paths from the row below and
+//!   both horizontal paths are summed into a row buffer; the row is then
+//!   complete, and winner-take-all, uniqueness, subpixel and the left-right
+//!   check run on it at once.
 
 use super::census;
 use super::simd::Lanes;
@@ -20,6 +23,9 @@ use crate::vision::fuse::INVALID_DISPARITY;
 /// Cost of the padding lanes above the band: high enough never to win, low
 /// enough that eight paths of it still fit a u16.
 pub const PAD_COST: u16 = 1024;
+
+/// Largest P2 whose path costs (`C + P2`) still fit the byte volume.
+pub const MAX_P2: u16 = 255 - census::BITS;
 
 /// How many disparities the band has, rounded up to whole vectors.
 pub fn padded(count: usize) -> usize {
@@ -55,7 +61,8 @@ pub struct Workspace {
     census_tmp: Vec<u64>,
     planes: Vec<u8>,
     cost: Vec<u16>,
-    sum: Vec<u16>,
+    /// Rows x vertical directions x ROI width x padded band: the downward paths.
+    down: Vec<u8>,
     total: Vec<u16>,
     horizontal: Vec<u16>,
     vertical_prev: Vec<u16>,
@@ -88,7 +95,7 @@ impl Workspace {
             census_tmp: vec![0; w],
             planes: vec![0; 8 * w],
             cost: vec![0; rw * dp],
-            sum: vec![0; rows * rw * dp],
+            down: vec![0; rows * dirs * rw * dp],
             total: vec![0; rw * dp],
             horizontal: vec![0; 2 * dp],
             vertical_prev: vec![0; dirs * (rw + 2) * dp],
@@ -102,18 +109,10 @@ impl Workspace {
     }
 }
 
-/// Where a path step puts its costs: `sum_out = costs` (the first path of a
-/// row) or `sum_out = sum_in + costs`.
-#[derive(Clone, Copy)]
-enum Accumulate {
-    Store,
-    Add(*const u16),
-}
-
 /// One path step for one pixel: reads the predecessor's costs `prev`
 /// (whose minimum is `prev_min`), writes this pixel's into `cur` (may be
-/// `prev`: every vector is read before it is overwritten) and accumulates
-/// them into `sum`. Returns the minimum of the new costs.
+/// `prev`: every vector is read before it is overwritten) and hands each
+/// vector of them, with its offset, to `emit`. Returns their minimum.
 ///
 /// # Safety
 /// All pointers valid for `dp` elements, `dp` a multiple of `L::N`.
@@ -124,8 +123,7 @@ unsafe fn step<L: Lanes>(
     prev: *const u16,
     prev_min: u16,
     cur: *mut u16,
-    sum: *mut u16,
-    acc: Accumulate,
+    mut emit: impl FnMut(usize, L::V),
     dp: usize,
     p1: u16,
     p2: u16,
@@ -151,17 +149,23 @@ unsafe fn step<L: Lanes>(
             let best = L::min(L::min(here, L::adds(neighbours, p1)), cap);
             let value = L::add(L::load(cost.add(k * L::N)), L::sub(best, pm));
             L::store(cur.add(k * L::N), value);
-            let total = match acc {
-                Accumulate::Store => value,
-                Accumulate::Add(sum_in) => L::add(L::load(sum_in.add(k * L::N)), value),
-            };
-            L::store(sum.add(k * L::N), total);
+            emit(k * L::N, value);
             new_min = L::min(new_min, value);
             before = here;
             here = after;
         }
     }
     L::hmin(new_min)
+}
+
+/// `emit` for [`step`]: add the vector to `dp` u16 at `sum`.
+///
+/// # Safety
+/// `sum` valid for the offsets `step` hands out.
+#[inline(always)]
+unsafe fn add_into<L: Lanes>(sum: *mut u16) -> impl FnMut(usize, L::V) {
+    // SAFETY: the caller's contract.
+    move |o, v| unsafe { L::store(sum.add(o), L::add(L::load(sum.add(o)), v)) }
 }
 
 /// Matching costs of band row `r` for every ROI pixel into `cost`.
@@ -248,23 +252,59 @@ pub unsafe fn match_band<L: Lanes>(
     let (p1, p2) = (params.p1, params.p2);
     let dirs = vertical_dirs(params.paths);
     census_rows(g, ws, left, right, y_start, y_end);
+    let plane = rw * dp;
+    let row_bytes = dirs.len() * plane;
 
-    // Downwards: the paths from the row above, then both horizontal paths
-    // (interleaved: two independent dependency chains per iteration).
+    // Downwards: the paths from the row above, stored per direction.
     ws.vertical_prev.fill(0);
     ws.vertical_prev_min.fill(0);
     for r in 0..rows {
         // SAFETY: the CPU supports L (the caller's contract).
         unsafe { cost_row::<L>(g, ws, r) };
-        let sum = ws.sum[r * rw * dp..(r + 1) * rw * dp].as_mut_ptr();
-        vertical_paths::<L>(ws, sum, sum, true, dirs, rw, dp, p1, p2, false);
+        for (k, &dx) in dirs.iter().enumerate() {
+            let down = ws.down[r * row_bytes + k * plane..][..plane].as_mut_ptr();
+            vertical_path::<L>(ws, k, dx, rw, dp, p1, p2, |i, o, v| {
+                // SAFETY: i < rw and o < dp: inside this direction's plane.
+                unsafe { L::store_u8(down.add(i * dp + o), v) }
+            });
+        }
+        swap_vertical(ws);
+    }
+
+    // Upwards: the stored paths plus the paths from the row below and both
+    // horizontal paths (interleaved: two independent dependency chains per
+    // iteration), summed into a row buffer, then the decision for that row.
+    ws.vertical_prev.fill(0);
+    ws.vertical_prev_min.fill(0);
+    for r in (0..rows).rev() {
+        // SAFETY: as above.
+        unsafe { cost_row::<L>(g, ws, r) };
+        let down = &ws.down[r * row_bytes..(r + 1) * row_bytes];
+        let total = ws.total.as_mut_ptr();
+        for j in (0..plane).step_by(L::N) {
+            let mut acc = L::splat(0);
+            for k in 0..dirs.len() {
+                // SAFETY: k * plane + j + N <= row_bytes; total holds plane u16.
+                acc = L::add(acc, unsafe { L::load_u8(down.as_ptr().add(k * plane + j)) });
+            }
+            // SAFETY: as above.
+            unsafe { L::store(total.add(j), acc) };
+        }
+        for (k, &dx) in dirs.iter().enumerate() {
+            // Going up, a diagonal that came down-right returns up-left.
+            vertical_path::<L>(ws, k, -dx, rw, dp, p1, p2, |i, o, v| {
+                // SAFETY: i < rw, o < dp: inside the row buffer.
+                unsafe { add_into::<L>(total.add(i * dp))(o, v) }
+            });
+        }
+        swap_vertical(ws);
         let cost = ws.cost.as_ptr();
         ws.horizontal.fill(0);
         let h = ws.horizontal.as_mut_ptr();
         let (mut min_lr, mut min_rl) = (0, 0);
         for j in 0..rw {
             let (a, b) = (j * dp, (rw - 1 - j) * dp);
-            // SAFETY: a, b < rw * dp: cost and sum hold rw vectors of dp,
+            // SAFETY: a, b < rw * dp: cost and total hold rw vectors of dp,
             // horizontal holds two.
             unsafe {
                 min_lr = step::<L>(
@@ -272,8 +312,7 @@ pub unsafe fn match_band<L: Lanes>(
                     h,
                     min_lr,
                     h,
-                    sum.add(a),
-                    Accumulate::Add(sum.add(a)),
+                    add_into::<L>(total.add(a)),
                     dp,
                     p1,
                     p2,
@@ -284,26 +323,13 @@ pub unsafe fn match_band<L: Lanes>(
                     h2,
                     min_rl,
                     h2,
-                    sum.add(b),
-                    Accumulate::Add(sum.add(b)),
+                    add_into::<L>(total.add(b)),
                     dp,
                     p1,
                     p2,
                 );
             }
         }
-    }
-
-    // Upwards: the paths from the row below, summed into a row buffer,
-    // then the decision for that row.
-    ws.vertical_prev.fill(0);
-    ws.vertical_prev_min.fill(0);
-    for r in (0..rows).rev() {
-        // SAFETY: as above.
-        unsafe { cost_row::<L>(g, ws, r) };
-        let sum = ws.sum[r * rw * dp..(r + 1) * rw * dp].as_ptr();
-        let total = ws.total.as_mut_ptr();
-        vertical_paths::<L>(ws, sum, total, false, dirs, rw, dp, p1, p2, true);
         let y = y_start + r;
         if y >= out_start && y - out_start < out.len() / g.width {
             let row = &mut out[(y - out_start) * g.width..(y - out_start + 1) * g.width];
@@ -312,85 +338,51 @@ pub unsafe fn match_band<L: Lanes>(
     }
 }
 
-/// Paths arriving from the previous row (above when going down, below when
-/// going up): `sum_out = sum_in + paths`, or `sum_out = paths` when `store`
-/// (then `sum_in` is unused). Both point at `rw` vectors of `dp`; they may be
-/// the same row.
+/// One path arriving from the previous row (above when going down, below
+/// when going up), direction slot `k` with column offset `dx`: steps every
+/// ROI pixel of the current cost row and hands `emit` the pixel index, the
+/// offset in its vector and the costs.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn vertical_paths<L: Lanes>(
+fn vertical_path<L: Lanes>(
     ws: &mut Workspace,
-    sum_in: *const u16,
-    sum_out: *mut u16,
-    store: bool,
-    dirs: &[isize],
+    k: usize,
+    dx: isize,
     rw: usize,
     dp: usize,
     p1: u16,
     p2: u16,
-    upwards: bool,
+    mut emit: impl FnMut(usize, usize, L::V),
 ) {
     let stride = (rw + 2) * dp;
-    for (k, &dx) in dirs.iter().enumerate() {
-        // Going up, a diagonal that came down-right returns up-left.
-        let dx = if upwards { -dx } else { dx };
-        let prev = &ws.vertical_prev[k * stride..(k + 1) * stride];
-        let prev_min = &ws.vertical_prev_min[k * (rw + 2)..(k + 1) * (rw + 2)];
-        let cur = &mut ws.vertical_cur[k * stride..(k + 1) * stride];
-        let cur_min = &mut ws.vertical_cur_min[k * (rw + 2)..(k + 1) * (rw + 2)];
-        // The first direction reads sum_in; later ones add to what it wrote.
-        let source = if k == 0 {
-            sum_in
-        } else {
-            sum_out as *const u16
-        };
-        for i in 0..rw {
-            // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
-            let from = (i as isize + 1 + dx) as usize;
-            if k == 0 && !store {
-                prefetch(source.wrapping_add((i + 8) * dp), dp);
-            }
-            // SAFETY: from and i + 1 are < rw + 2 slots of dp elements; the
-            // sums hold rw vectors of dp (the caller's contract).
-            cur_min[i + 1] = unsafe {
-                let acc = if k == 0 && store {
-                    Accumulate::Store
-                } else {
-                    Accumulate::Add(source.add(i * dp))
-                };
-                step::<L>(
-                    ws.cost.as_ptr().add(i * dp),
-                    prev.as_ptr().add(from * dp),
-                    prev_min[from],
-                    cur.as_mut_ptr().add((i + 1) * dp),
-                    sum_out.add(i * dp),
-                    acc,
-                    dp,
-                    p1,
-                    p2,
-                )
-            };
-        }
-    }
-    std::mem::swap(&mut ws.vertical_prev, &mut ws.vertical_cur);
-    std::mem::swap(&mut ws.vertical_prev_min, &mut ws.vertical_cur_min);
-}
-
-/// Ask for `len` u16 at `p` to be fetched into the cache: the upward pass
-/// reads the sum volume from memory, one row at a time.
-#[inline(always)]
-fn prefetch(p: *const u16, len: usize) {
-    #[cfg(target_arch = "x86_64")]
-    for line in (0..len).step_by(32) {
-        // SAFETY: prefetching never faults, whatever the address.
-        unsafe {
-            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                p.wrapping_add(line) as *const i8,
+    let prev = &ws.vertical_prev[k * stride..(k + 1) * stride];
+    let prev_min = &ws.vertical_prev_min[k * (rw + 2)..(k + 1) * (rw + 2)];
+    let cur = &mut ws.vertical_cur[k * stride..(k + 1) * stride];
+    let cur_min = &mut ws.vertical_cur_min[k * (rw + 2)..(k + 1) * (rw + 2)];
+    for i in 0..rw {
+        // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
+        let from = (i as isize + 1 + dx) as usize;
+        // SAFETY: from and i + 1 are < rw + 2 slots of dp elements; the cost
+        // row holds rw vectors of dp.
+        cur_min[i + 1] = unsafe {
+            step::<L>(
+                ws.cost.as_ptr().add(i * dp),
+                prev.as_ptr().add(from * dp),
+                prev_min[from],
+                cur.as_mut_ptr().add((i + 1) * dp),
+                |o, v| emit(i, o, v),
+                dp,
+                p1,
+                p2,
             )
         };
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (p, len);
+}
+
+/// The current row of vertical paths becomes the previous one.
+fn swap_vertical(ws: &mut Workspace) {
+    std::mem::swap(&mut ws.vertical_prev, &mut ws.vertical_cur);
+    std::mem::swap(&mut ws.vertical_prev_min, &mut ws.vertical_cur_min);
 }
 
 /// Winner-take-all with uniqueness and subpixel refinement on the complete

@@ -79,6 +79,16 @@ pub trait Lanes {
     /// # Safety
     /// `p` valid for `N` writes.
     unsafe fn store(p: *mut u16, v: Self::V);
+    /// `N` bytes widened to u16.
+    ///
+    /// # Safety
+    /// `p` valid for `N` reads.
+    unsafe fn load_u8(p: *const u8) -> Self::V;
+    /// Every lane, saturated to 255, as `N` bytes.
+    ///
+    /// # Safety
+    /// `p` valid for `N` writes.
+    unsafe fn store_u8(p: *mut u8, v: Self::V);
     fn splat(x: u16) -> Self::V;
     /// Saturating add.
     fn adds(a: Self::V, b: Self::V) -> Self::V;
@@ -117,6 +127,16 @@ impl Lanes for Scalar {
     unsafe fn store(p: *mut u16, v: Self::V) {
         // SAFETY: the caller guarantees N writable elements.
         unsafe { std::ptr::write_unaligned(p as *mut Self::V, v) }
+    }
+    unsafe fn load_u8(p: *const u8) -> Self::V {
+        // SAFETY: the caller guarantees N readable bytes.
+        let bytes: [u8; SCALAR_N] = unsafe { std::ptr::read_unaligned(p as *const _) };
+        bytes.map(u16::from)
+    }
+    unsafe fn store_u8(p: *mut u8, v: Self::V) {
+        let bytes = v.map(|x| x.min(255) as u8);
+        // SAFETY: the caller guarantees N writable bytes.
+        unsafe { std::ptr::write_unaligned(p as *mut [u8; SCALAR_N], bytes) }
     }
     fn splat(x: u16) -> Self::V {
         [x; SCALAR_N]
@@ -190,6 +210,22 @@ mod x86 {
         unsafe fn store(p: *mut u16, v: __m256i) {
             // SAFETY: the caller guarantees 16 writable elements.
             unsafe { _mm256_storeu_si256(p as *mut __m256i, v) }
+        }
+        #[inline(always)]
+        unsafe fn load_u8(p: *const u8) -> __m256i {
+            // SAFETY: the caller guarantees 16 readable bytes.
+            unsafe { _mm256_cvtepu8_epi16(_mm_loadu_si128(p as *const __m128i)) }
+        }
+        #[inline(always)]
+        unsafe fn store_u8(p: *mut u8, v: __m256i) {
+            // SAFETY: the caller guarantees 16 writable bytes.
+            unsafe {
+                // packus saturates signed i16: clamp first so large u16 stay 255.
+                let clamped = _mm256_min_epu16(v, _mm256_set1_epi16(255));
+                let packed = _mm256_packus_epi16(clamped, clamped);
+                let ordered = _mm256_permute4x64_epi64(packed, 0b00_00_10_00);
+                _mm_storeu_si128(p as *mut __m128i, _mm256_castsi256_si128(ordered));
+            }
         }
         #[inline(always)]
         fn splat(x: u16) -> __m256i {
@@ -299,6 +335,16 @@ mod x86 {
         unsafe fn store(p: *mut u16, v: __m512i) {
             // SAFETY: the caller guarantees 32 writable elements.
             unsafe { _mm512_storeu_si512(p as *mut __m512i, v) }
+        }
+        #[inline(always)]
+        unsafe fn load_u8(p: *const u8) -> __m512i {
+            // SAFETY: the caller guarantees 32 readable bytes.
+            unsafe { _mm512_cvtepu8_epi16(_mm256_loadu_si256(p as *const __m256i)) }
+        }
+        #[inline(always)]
+        unsafe fn store_u8(p: *mut u8, v: __m512i) {
+            // SAFETY: the caller guarantees 32 writable bytes.
+            unsafe { _mm256_storeu_si256(p as *mut __m256i, _mm512_cvtusepi16_epi8(v)) }
         }
         #[inline(always)]
         fn splat(x: u16) -> __m512i {
