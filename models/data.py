@@ -92,9 +92,11 @@ def to_input(gray, in_h, in_w):
 
 
 def targets(masks, out_h, out_w):
-    """face and core targets (uint8 0/1) on the output grid."""
+    """face, core and touch maps (uint8 0/1) on the output grid."""
     face = np.zeros((out_h, out_w), np.uint8)
     core = np.zeros((out_h, out_w), np.uint8)
+    near = np.zeros((out_h, out_w), np.uint8)  # how many faces lie within one cell
+    ring = np.ones((3, 3), np.uint8)
     for m in masks:
         small = cv2.resize(m.astype(np.float32), (out_w, out_h), interpolation=cv2.INTER_AREA) > 0.5
         if not small.any():
@@ -103,4 +105,5 @@ def targets(masks, out_h, out_w):
         face |= small
         dist = cv2.distanceTransform(np.pad(small, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
         core |= (dist >= max(1.0, CORE_FRACTION * dist.max())).astype(np.uint8) & small
-    return face, core
+        near += cv2.dilate(small, ring)
+    return face, core, (near >= 2).astype(np.uint8)

@@ -21,22 +21,25 @@ from net import PickNet
 CROP = 128  # square training crops (the net is fully convolutional)
 
 
-def load(directory):
-    images, faces, cores = [], [], []
-    for _path, gray, anns in data.load_coco(directory):
-        images.append(data.to_input(gray, INPUT_H, INPUT_W))
-        f, c = data.targets([m for m, _ in anns], INPUT_H // 2, INPUT_W // 2)
-        faces.append(f)
-        cores.append(c)
+def load(directories):
+    images, faces, cores, touches = [], [], [], []
+    for directory in directories:
+        for _path, gray, anns in data.load_coco(directory):
+            images.append(data.to_input(gray, INPUT_H, INPUT_W))
+            f, c, t = data.targets([m for m, _ in anns], INPUT_H // 2, INPUT_W // 2)
+            faces.append(f)
+            cores.append(c)
+            touches.append(t)
     if not images:
-        raise SystemExit(f"no images in {directory}")
-    return np.stack(images), np.stack(faces), np.stack(cores)
+        raise SystemExit(f"no images in {directories}")
+    return np.stack(images), np.stack(faces), np.stack(cores), np.stack(touches)
 
 
-def batch(rng, images, faces, cores, n):
-    """Random crops with scale, flips, 90-degree turns, lighting and noise."""
+def batch(rng, images, faces, cores, touches, n):
+    """Random crops with scale, flips, 90-degree turns, lighting and noise.
+    Targets: face, core, then the touch map the loss weights with."""
     xs = np.empty((n, 1, CROP, CROP), np.float32)
-    ts = np.empty((n, 2, CROP // 2, CROP // 2), np.float32)
+    ts = np.empty((n, 3, CROP // 2, CROP // 2), np.float32)
     for b in range(n):
         i = rng.integers(len(images))
         # Scale jitter of +-12 % stands for layer height and lens spread.
@@ -57,7 +60,7 @@ def batch(rng, images, faces, cores, n):
                          interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
         tgt = np.stack([
             cv2.resize(t[i, y // 2:(y + c) // 2, x // 2:(x + c) // 2], (CROP // 2, CROP // 2),
-                       interpolation=cv2.INTER_NEAREST) for t in (faces, cores)])
+                       interpolation=cv2.INTER_NEAREST) for t in (faces, cores, touches)])
         k = int(rng.integers(4))
         img, tgt = np.rot90(img, k), np.rot90(tgt, k, (1, 2))
         if rng.random() < 0.5:
@@ -76,8 +79,11 @@ def batch(rng, images, faces, cores, n):
     return torch.from_numpy(xs), torch.from_numpy(ts)
 
 
-def loss_fn(logits, target):
-    bce = F.binary_cross_entropy_with_logits(logits, target)
+def loss_fn(logits, targets, touch_weight):
+    # Cells where two faces meet decide whether they merge: weight them up.
+    target = targets[:, :2]
+    weight = 1 + touch_weight * targets[:, 2:3]
+    bce = (F.binary_cross_entropy_with_logits(logits, target, reduction="none") * weight).mean()
     p = torch.sigmoid(logits)
     inter = (p * target).sum((0, 2, 3))
     dice = 1 - (2 * inter + 1) / (p.sum((0, 2, 3)) + target.sum((0, 2, 3)) + 1)
@@ -86,9 +92,12 @@ def loss_fn(logits, target):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--data", required=True, help="COCO dataset directory")
+    ap.add_argument("--data", required=True, nargs="+", help="COCO dataset directories")
     ap.add_argument("--out", required=True, help="ONNX file to write")
     ap.add_argument("--checkpoint", help="also save the torch state_dict here")
+    ap.add_argument("--init", help="start from this state_dict (a --checkpoint) instead of random")
+    ap.add_argument("--touch-weight", type=float, default=0.0,
+                    help="extra loss weight on cells where two faces meet")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -104,10 +113,12 @@ def main():
     rng = np.random.default_rng(args.seed)
 
     t0 = time.time()
-    images, faces, cores = load(args.data)
+    images, faces, cores, touches = load(args.data)
     print(f"loaded {len(images)} images in {time.time() - t0:.0f} s", flush=True)
 
     model = PickNet()
+    if args.init:
+        model.load_state_dict(torch.load(args.init, map_location="cpu"))
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     warm = max(1, args.steps // 20)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: min(1.0, (k + 1) / warm) * 0.5 * (
@@ -115,8 +126,8 @@ def main():
     t0 = time.time()
     step, running = 0, 0.0
     for step in range(1, args.steps + 1):
-        x, t = batch(rng, images, faces, cores, args.batch)
-        loss = loss_fn(model(x), t)
+        x, t = batch(rng, images, faces, cores, touches, args.batch)
+        loss = loss_fn(model(x), t, args.touch_weight)
         opt.zero_grad()
         loss.backward()
         opt.step()

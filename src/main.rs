@@ -15,6 +15,8 @@ enum Command {
     Demo(cli::demo::Args),
     /// Run the cell controller: pick until the bin is empty.
     Run(cli::run::Args),
+    /// Calibration files: import OpenCV or ROS stereo calibrations.
+    Calib(cli::calib::Args),
     /// The camera service: capture both cameras and publish stereo pairs.
     Camera(cli::camera::Args),
     /// Check a cell configuration file and print the effective configuration.
@@ -60,6 +62,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     init_logging();
     let result = match cli.command {
+        Command::Calib(args) => cli::calib::run(args),
         Command::Camera(args) => cli::camera::run(args),
         Command::Demo(args) => cli::demo::run(args),
         Command::Run(args) => cli::run::run(args),

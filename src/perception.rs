@@ -254,7 +254,9 @@ impl Perception {
         let mut changed = false;
         for row in &mut self.plan.rows {
             let near = row.face().is_some_and(|f| {
-                places.iter().any(|p| (f.centre_mm[0] - p[0]).hypot(f.centre_mm[1] - p[1]) < within_mm)
+                places
+                    .iter()
+                    .any(|p| (f.centre_mm[0] - p[0]).hypot(f.centre_mm[1] - p[1]) < within_mm)
             });
             if near {
                 row.status = Status::Unpickable(Why::Skipped);

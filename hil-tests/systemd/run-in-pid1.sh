@@ -1,81 +1,140 @@
 #!/usr/bin/env bash
-# Proves systemd/pickcell.service under a real systemd as PID 1, booted in
-# fresh namespaces (pid, mount, net, uts, ipc, cgroup) so that the host is
-# not touched: /etc, /var/lib, /tmp, /run, /dev/shm and /usr/local/bin are
-# private copies or tmpfs inside, and only the test's own units are visible.
+# Proves systemd/pickcell.service, the real unit running `pickcell run`,
+# under a real systemd as PID 1, booted in fresh namespaces (pid, mount, net,
+# uts, ipc, cgroup) so that the host is not touched: /etc is an overlay,
+# /var/lib, /tmp, /run, /dev/shm and /usr/local/bin are tmpfs, and only the
+# test's own units are visible.
 #
 #   run-in-pid1.sh BINARY
 #
-# BINARY is installed as /usr/local/bin/pickcell; the shipped unit runs with
-# only its command line replaced by a drop-in (PICKCELL_ARGS, default
-# `service selftest`, the shipped diagnostic that notifies like `pickcell
-# run`). The camera unit runs /bin/sleep (as Type=exec), to check that the two
-# units share iceoryx2's /tmp and /dev/shm. Checks, in order:
-#   1. the unit becomes active only through READY=1, with its status text;
-#   2. both units share /tmp (JoinsNamespaceOf=) and /dev/shm;
-#   3. kill -9 of the main process: the unit is restarted (NRestarts + 1);
-#   4. a missed watchdog (WATCHDOG_ARGS, default `service selftest
-#      --stop-pinging-after 3`): systemd notices and restarts the unit;
-#   5. systemctl stop: STOPPING=1 and a clean exit (Result=success).
+# BINARY is installed as /usr/local/bin/pickcell. pickcell.service runs as
+# shipped (ExecStart= `pickcell run --config /etc/pickcell/pickcell.toml`);
+# its drop-in only allows the twin's pty (DeviceAllow=char-pts) and sends
+# output to a file (there is no journald). pickcell-camera.service runs the
+# digital twin instead of the cameras: it serves the simulated arm on a pty
+# at /run/pickcell-hil/arm/dobot and publishes stereo pairs on iceoryx2, in the /tmp both
+# units share through JoinsNamespaceOf=. The controller's config, the scene
+# and the model are written to /etc/pickcell in the overlay. Checks:
+#   1. the unit becomes active only through READY=1 (arm prepared and homed,
+#      a frame received over iceoryx2), with its status text;
+#   2. kill -9 of the main process: the unit is restarted (NRestarts + 1)
+#      and becomes ready again;
+#   3. a missed watchdog (SIGSTOP of the main process): systemd notices
+#      (Result=watchdog) and restarts the unit;
+#   4. it keeps pinging the watchdog: still the same process after
+#      WatchdogSec= + 3 s;
+#   5. systemctl stop: STOPPING=1, a safe stop and a clean exit
+#      (Result=success).
 # Needs root, unshare, nsenter, useradd and systemd at /lib/systemd/systemd.
 # Prints "N passed, M failed" and exits non-zero if any check failed.
 set -euo pipefail
 
-PICKCELL_ARGS=${PICKCELL_ARGS:-service selftest}
-WATCHDOG_ARGS=${WATCHDOG_ARGS:-service selftest --stop-pinging-after 3}
 here=$(cd "$(dirname "$0")" && pwd)
-units_src=$(cd "$here/../../systemd" && pwd)
+repo=$(cd "$here/../.." && pwd)
+hil=/run/pickcell-hil
+# The twin's pty, where both units and their "+" commands see it.
+arm=$hil/arm/dobot
+python=$(command -v "${PYTHON:-python3}")
+
+# The controller's configuration for the twin's cell: the reference scene's
+# bin (the defaults), the twin's tray (centre 200,-120; the place height 30 mm
+# above the stage at -60), the suction cup, the twin's calibration. A debug
+# build perceives slower than the production budgets allow.
+write_config() {
+    cat > /etc/pickcell/pickcell.toml <<EOF
+[arm]
+serial = "$arm"
+end_effector = "suction"
+
+[calibration]
+file = "/tmp/calib.toml"
+
+[service]
+state_dir = "/var/lib/pickcell"
+
+[ipc]
+service = "pickcell/stereo"
+
+[segment]
+model = "/etc/pickcell/segment.onnx"
+
+[place]
+x_mm = 200.0
+y_mm = -120.0
+z_mm = -30.0
+
+[budgets]
+stereo_ms = 5000
+segment_ms = 5000
+cycle_ms = 12000
+EOF
+}
 
 inside() {
     # PID 1 of the new namespaces: make the world private, then become systemd.
-    local bin=$1 work=/run/pickcell-hil
+    local bin=$1
     mount --make-rprivate /
     mount -t tmpfs tmpfs /run
-    mkdir -p $work/etc-upper $work/etc-work $work/units $work/bin
-    cp "$bin" $work/bin/pickcell
-    mount -t overlay overlay -o lowerdir=/etc,upperdir=$work/etc-upper,workdir=$work/etc-work /etc
+    mkdir -p $hil/etc-upper $hil/etc-work $hil/units $hil/bin
+    cp "$bin" $hil/bin/pickcell
+    mount -t overlay overlay -o lowerdir=/etc,upperdir=$hil/etc-upper,workdir=$hil/etc-work /etc
     for dir in /tmp /var/tmp /var/lib /dev/shm /usr/local/bin; do
         mount -t tmpfs tmpfs "$dir"
     done
-    install -m 0755 $work/bin/pickcell /usr/local/bin/pickcell
+    install -m 0755 $hil/bin/pickcell /usr/local/bin/pickcell
     useradd --system --user-group --no-create-home --home-dir /var/lib/pickcell pickcell
     : > /etc/machine-id
     umount -R /sys/fs/cgroup
     mount -t cgroup2 cgroup2 /sys/fs/cgroup
 
-    cp "$units_src/pickcell.service" "$units_src/pickcell-camera.service" $work/units/
+    mkdir -p /etc/pickcell $hil/arm
+    chown pickcell:pickcell $hil/arm
+    write_config
+    install -m 0644 "$repo/models/segment.onnx" /etc/pickcell/segment.onnx
+    install -m 0644 "$repo/config/scenes/ref-10mm.toml" /etc/pickcell/scene.toml
+    # Where iceoryx2 looks for its config when the working directory has none.
+    install -D -m 0644 "$repo/config/iceoryx2.toml" /etc/iceoryx2/iceoryx2.toml
+
+    cp "$repo/systemd/pickcell.service" "$repo/systemd/pickcell-camera.service" $hil/units/
     # Stand-ins for the targets the units depend on; no host unit is visible.
     for target in sysinit basic shutdown multi-user sockets paths timers local-fs; do
-        printf '[Unit]\nDescription=test stand-in for %s.target\n' $target > $work/units/$target.target
+        printf '[Unit]\nDescription=test stand-in for %s.target\n' $target > $hil/units/$target.target
     done
-    printf '[Unit]\nDescription=pickcell HIL test\n' > $work/units/pickcell-hil.target
-    for unit in pickcell pickcell-camera; do
-        mkdir -p $work/units/$unit.service.d
-    done
-    write_dropin pickcell "$PICKCELL_ARGS"
-    # The camera unit only has to run for the sharing check; its real
-    # command needs cameras, so it runs sleep, which never notifies.
-    write_dropin pickcell-camera "" /bin/sleep infinity
-    echo Type=exec >> $work/units/pickcell-camera.service.d/hil.conf
-    export SYSTEMD_UNIT_PATH=$work/units
-    # Without a terminal systemd's own log goes nowhere; the checks read the
-    # units' properties and the service's output file instead.
-    exec /lib/systemd/systemd --system --unit=pickcell-hil.target --show-status=no
-}
-
-write_dropin() { # UNIT ARGS [COMMAND...]
-    # Only the command line and the output change; every other setting is
-    # the shipped unit's. stdout goes to a file as there is no journald.
-    local unit=$1 args=$2
-    shift 2
-    local command=${*:-/usr/local/bin/pickcell $args}
-    cat > /run/pickcell-hil/units/$unit.service.d/hil.conf <<EOF
+    printf '[Unit]\nDescription=pickcell HIL test\n' > $hil/units/pickcell-hil.target
+    mkdir -p $hil/units/pickcell.service.d $hil/units/pickcell-camera.service.d
+    # ExecStart= and every hardening setting are the shipped unit's; added
+    # are the twin's pty, the output file and one pre-start step. serialport opens the arm
+    # with TIOCEXCL and clears it on close; a kill -9 leaves it set, and on
+    # a pty (unlike a USB adapter, whose tty the kernel frees at the last
+    # close) the next open then fails with EBUSY. The pre-start command
+    # (as root, "+") clears it, as unplugging the adapter would.
+    cat > $hil/units/pickcell.service.d/hil.conf <<EOF
 [Service]
-ExecStart=
-ExecStart=$command
-StandardOutput=append:/run/pickcell-hil/$unit.log
+DeviceAllow=char-pts rw
+ExecStartPre=+$python -c "import fcntl, os, termios; fcntl.ioctl(os.open('$arm', os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK), termios.TIOCNXCL)"
+StandardOutput=append:$hil/pickcell.log
 StandardError=inherit
 EOF
+    # The camera unit runs the twin (which never notifies); it counts as
+    # started once the twin has printed its pty, so the controller finds
+    # the arm and the frame service at its first start ("+": the output file
+    # is root's).
+    cat > $hil/units/pickcell-camera.service.d/hil.conf <<EOF
+[Service]
+Type=exec
+ExecStart=
+ExecStart=/usr/local/bin/pickcell twin --serial-link $arm --scene /etc/pickcell/scene.toml --speed 10 --tool suction-cup --frames pickcell/stereo --calib-out /tmp/calib.toml --events /tmp/twin-events.jsonl
+ExecStartPost=+/bin/sh -c 'until grep -q . $hil/pickcell-camera.log; do sleep 0.1; done'
+DeviceAllow=/dev/ptmx rw
+DeviceAllow=char-pts rw
+ReadWritePaths=$hil/arm
+StandardOutput=append:$hil/pickcell-camera.log
+StandardError=inherit
+EOF
+    export SYSTEMD_UNIT_PATH=$hil/units
+    # Without a terminal systemd's own log goes nowhere; the checks read the
+    # units' properties and the services' output files instead.
+    exec /lib/systemd/systemd --system --unit=pickcell-hil.target --show-status=no
 }
 
 if [[ ${1:-} == --inside ]]; then
@@ -135,7 +194,10 @@ in_ns() { nsenter -t "$ns_pid" -m -p -- "$@"; }
 show() { in_ns systemctl show -P "$2" "$1"; }
 dump() {
     in_ns systemctl status --no-pager pickcell.service pickcell-camera.service || true
-    echo "--- pickcell.service output"; in_ns cat /run/pickcell-hil/pickcell.log 2>/dev/null | tail -20
+    for unit in pickcell pickcell-camera; do
+        echo "--- $unit.service output"
+        in_ns cat $hil/$unit.log 2>/dev/null | sed -e 's/\x1b\[[0-9;]*m//g' | tail -25
+    done
 }
 wait_for() { # SECONDS DESCRIPTION COMMAND...
     local seconds=$1 what=$2
@@ -150,91 +212,92 @@ wait_for() { # SECONDS DESCRIPTION COMMAND...
 }
 is_active() { [[ $(in_ns systemctl is-active "$1") == active ]]; }
 restarts_above() { (($(show pickcell.service NRestarts) > $1)); }
+# The unit's main pid, 0 if none (never `kill 0`: that signals this
+# script's own process group).
+main_pid() { show pickcell.service MainPID; }
+# READY=1 again after a restart: active, with a main pid other than before.
+ready_again() { is_active pickcell.service && (($(show pickcell.service MainPID) != $1)); }
 
 wait_for 30 "systemd up" in_ns systemctl is-system-running || true
 echo "systemd in the namespace: $(in_ns systemctl is-system-running || true)"
-in_ns systemctl start pickcell-camera.service pickcell.service || true
+in_ns systemctl start pickcell.service || true
 
-# 1. Ready.
-if wait_for 30 "active" is_active pickcell.service; then
-    pass "pickcell.service became active (Type=notify, READY=1): $(show pickcell.service StatusText)"
+# 1. Ready: Type=notify, so "active" means READY=1 arrived.
+if wait_for 90 "active" is_active pickcell.service; then
+    pass "pickcell.service became active (READY=1 after the arm and a frame): status \"$(show pickcell.service StatusText)\", NRestarts $(show pickcell.service NRestarts)"
 else
     fail "pickcell.service did not become active: $(in_ns systemctl is-active pickcell.service)"
 fi
 
-# 2. Shared /tmp and /dev/shm between the two units.
-run_pid=$(show pickcell.service MainPID)
-cam_pid=$(show pickcell-camera.service MainPID)
-if ((run_pid > 0 && cam_pid > 0)); then
-    in_ns nsenter -t "$cam_pid" -m -- sh -c 'mkdir -p /tmp/iceoryx2 && echo cam > /tmp/iceoryx2/probe && echo cam > /dev/shm/iox2_probe'
-    if [[ $(in_ns nsenter -t "$run_pid" -m -- cat /tmp/iceoryx2/probe /dev/shm/iox2_probe 2>/dev/null) == $'cam\ncam' ]]; then
-        pass "pickcell.service sees the camera unit's /tmp/iceoryx2 and /dev/shm"
+# 2. Restarted when killed. Right after READY=1 perception is still busy
+# with the first frame, so nothing is held yet (see notes/systemd.md for a
+# restart while a workpiece is held).
+check_kill() {
+    local before main
+    before=$(show pickcell.service NRestarts)
+    main=$(main_pid)
+    ((main > 0)) || { fail "kill -9: pickcell.service has no main process"; return; }
+    in_ns kill -9 "$main"
+    if wait_for 20 "restart" restarts_above "$before" && wait_for 90 "ready again" ready_again "$main"; then
+        pass "kill -9 of pid $main: restarted (NRestarts $before -> $(show pickcell.service NRestarts)), ready again as pid $(main_pid)"
     else
-        fail "pickcell.service does not see the camera unit's /tmp/iceoryx2 or /dev/shm"
+        fail "not restarted and ready after kill -9 (NRestarts $(show pickcell.service NRestarts), $(in_ns systemctl is-active pickcell.service))"
     fi
-    if in_ns test ! -e /tmp/iceoryx2/probe; then
-        pass "that /tmp is private to the two units"
-    else
-        fail "the units' /tmp is the namespace's /tmp"
-    fi
-else
-    fail "no main pids (pickcell $run_pid, camera $cam_pid)"
-fi
-
-# 3. Restarted when killed.
-before=$(show pickcell.service NRestarts)
-main=$(show pickcell.service MainPID)
-in_ns kill -9 "$main"
-if wait_for 20 "restart" restarts_above "$before" && wait_for 20 "active" is_active pickcell.service; then
-    pass "kill -9 of pid $main: restarted (NRestarts $before -> $(show pickcell.service NRestarts)), active again"
-else
-    fail "not restarted after kill -9 (NRestarts $(show pickcell.service NRestarts))"
-fi
-
-# 4. A missed watchdog is noticed.
-in_ns sh -c "cat > /run/pickcell-hil/units/pickcell.service.d/hil.conf" <<EOF
-[Service]
-ExecStart=
-ExecStart=/usr/local/bin/pickcell $WATCHDOG_ARGS
-StandardOutput=append:/run/pickcell-hil/pickcell.log
-StandardError=inherit
-EOF
-in_ns systemctl daemon-reload
-in_ns systemctl restart pickcell.service
-wait_for 30 "active" is_active pickcell.service || true
-before=$(show pickcell.service NRestarts)
-timeout=$(show pickcell.service WatchdogUSec)
-watchdog_result() { [[ $(show pickcell.service Result) == watchdog ]]; }
-# Between the timeout and the restart (RestartSec=) the unit's result reads
-# "watchdog": systemd noticed the missed pings and killed the process.
-if wait_for 40 "watchdog result" watchdog_result &&
-    wait_for 20 "restart" restarts_above "$before" &&
-    wait_for 20 "active" is_active pickcell.service; then
-    pass "missed watchdog noticed (WatchdogUSec $timeout, Result=watchdog); restarted (NRestarts $before -> $(show pickcell.service NRestarts))"
-else
-    fail "missed watchdog not noticed within 40 s (WatchdogUSec $timeout, Result $(show pickcell.service Result))"
-fi
-
-# 5. Clean stop.
-write_plain_dropin() {
-    in_ns sh -c "cat > /run/pickcell-hil/units/pickcell.service.d/hil.conf" <<EOF
-[Service]
-ExecStart=
-ExecStart=/usr/local/bin/pickcell $PICKCELL_ARGS
-StandardOutput=append:/run/pickcell-hil/pickcell.log
-StandardError=inherit
-EOF
 }
-write_plain_dropin
-in_ns systemctl daemon-reload
-in_ns systemctl restart pickcell.service
-wait_for 30 "active" is_active pickcell.service || true
-in_ns systemctl stop pickcell.service
+check_kill
+
+# 3. A missed watchdog is noticed. A stopped process sends no pings; systemd
+# follows its WatchdogSignal= (SIGABRT) with SIGCONT, which ends it.
+watchdog_result() { [[ $(show pickcell.service Result) == watchdog ]]; }
+check_watchdog() {
+    local before main timeout
+    before=$(show pickcell.service NRestarts)
+    timeout=$(show pickcell.service WatchdogUSec)
+    main=$(main_pid)
+    ((main > 0)) || { fail "watchdog: pickcell.service has no main process"; return; }
+    in_ns kill -STOP "$main"
+    if ! wait_for 30 "watchdog result" watchdog_result; then
+        in_ns kill -CONT "$main" 2>/dev/null || true
+        fail "missed watchdog not noticed within 30 s (WatchdogUSec $timeout, Result $(show pickcell.service Result))"
+        return
+    fi
+    if wait_for 30 "restart" restarts_above "$before" && wait_for 90 "ready again" ready_again "$main"; then
+        pass "missed watchdog noticed (WatchdogUSec $timeout, pid $main stopped, Result=watchdog); restarted (NRestarts $before -> $(show pickcell.service NRestarts)), ready again"
+    else
+        fail "watchdog noticed but not restarted and ready (NRestarts $(show pickcell.service NRestarts))"
+    fi
+}
+check_watchdog
+
+# 4. Pinged while running (a pick runs meanwhile): a watchdog timeout and a
+# bit later the same process is still active and no restart happened.
+check_pinged() {
+    local before main timeout
+    before=$(show pickcell.service NRestarts)
+    main=$(main_pid)
+    timeout=$(show pickcell.service WatchdogUSec)
+    [[ $timeout =~ ^[0-9]+s$ ]] || { fail "unexpected WatchdogUSec $timeout"; return; }
+    sleep $((${timeout%s} + 3))
+    if is_active pickcell.service && (($(main_pid) == main && $(show pickcell.service NRestarts) == before)); then
+        pass "pid $main pinged the watchdog: still active after $((${timeout%s} + 3)) s (WatchdogUSec $timeout), status \"$(show pickcell.service StatusText)\""
+    else
+        fail "not kept alive by watchdog pings (Result $(show pickcell.service Result), NRestarts $(show pickcell.service NRestarts))"
+    fi
+}
+check_pinged
+
+# 5. Clean stop: STOPPING=1 carries the status "safe stop"; the exit after
+# a requested stop must count as a success, or every `systemctl stop` leaves
+# the unit failed.
+main=$(main_pid)
+in_ns systemctl stop pickcell.service || true
 result=$(show pickcell.service Result)
-if [[ $result == success ]] && in_ns grep -q "stop requested" /run/pickcell-hil/pickcell.log; then
-    pass "systemctl stop: SIGTERM handled, STOPPING sent, clean exit (Result=$result)"
+status=$(show pickcell.service ExecMainStatus)
+text=$(show pickcell.service StatusText)
+if [[ $result == success && $text == "safe stop" ]]; then
+    pass "systemctl stop of pid $main: SIGTERM handled, STOPPING sent (status \"$text\"), exit status $status (Result=$result)"
 else
-    fail "systemctl stop: Result=$result"
+    fail "systemctl stop of pid $main: status \"$text\", exit status $status, Result=$result"
 fi
 
 ((failed == 0)) || dump

@@ -299,6 +299,15 @@ fn run(svc: &CameraService<'_>, should_stop: impl Fn() -> bool) -> Result<(), Ca
     })
 }
 
+/// V4L2 stamps frames on CLOCK_MONOTONIC; the frame header carries time
+/// since the UNIX epoch, like the twin's, so both clocks are read now and
+/// their difference applied.
+fn epoch_ns(monotonic_us: u64) -> u64 {
+    let mono = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    let mono_now_ns = mono.tv_sec as u64 * 1_000_000_000 + mono.tv_nsec as u64;
+    (super::now_ns() + monotonic_us * 1000).saturating_sub(mono_now_ns)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn publish(
     publisher: &super::FramePublisher,
@@ -322,8 +331,8 @@ fn publish(
     let frame: &mut StereoFrame = sample.payload_mut();
     frame.header = FrameHeader {
         sequence,
-        left_timestamp_ns: left_us * 1000,
-        right_timestamp_ns: right_us * 1000,
+        left_timestamp_ns: epoch_ns(left_us),
+        right_timestamp_ns: epoch_ns(right_us),
         width: cfg.width,
         height: cfg.height,
         pixel_format: PixelFormat::Mono8 as u32,

@@ -51,9 +51,8 @@ struct DemoSummary {
     collisions: usize,
     faults: u32,
     final_state: String,
-    /// Faces whose estimated layer equals the true layer, percent.
-    layer_accuracy_percent: f64,
-    max_z_error_mm: f64,
+    /// Over every plan of the run.
+    perception: Accuracy,
     cycle_ms: std::collections::BTreeMap<&'static str, StageStats>,
 }
 
@@ -95,39 +94,60 @@ fn cycle_stats(times: &[StageTimes]) -> std::collections::BTreeMap<&'static str,
     .collect()
 }
 
-/// Each located face against the nearest cube of the initial scene (top
-/// faces in 3-D: a cube uncovered later sits below the one that was taken).
-fn layer_accuracy(world: &twin::world::World, plans: &[Vec<Face>]) -> (f64, f64) {
-    let tops: Vec<([f64; 3], u32)> = world
+/// How the located faces of every plan compare with the scene.
+#[derive(Serialize, Default)]
+struct Accuracy {
+    /// Faces matched to a cube of the scene.
+    faces: usize,
+    /// Located faces with no cube within half an edge: false detections.
+    unmatched: usize,
+    /// Matched faces whose estimated layer is the true layer, percent.
+    layer_accuracy_percent: f64,
+    max_z_error_mm: f64,
+    max_xy_error_mm: f64,
+}
+
+/// Each located face against the nearest top face of the initial scene
+/// (in 3-D: a cube uncovered later sits below the one that was taken).
+fn accuracy(world: &twin::world::World, plans: &[Vec<Face>]) -> Accuracy {
+    let tops: Vec<([f64; 3], u32, f64)> = world
         .cubes
         .iter()
         .map(|c| {
             let p = c.centre();
-            ([p.x, p.y, p.z + c.edge_mm() / 2.0], twin::scene::layer(c))
+            (
+                [p.x, p.y, p.z + c.edge_mm() / 2.0],
+                twin::scene::layer(c),
+                c.edge_mm(),
+            )
         })
         .collect();
-    let (mut right, mut total, mut max_err) = (0usize, 0usize, 0.0f64);
+    let mut acc = Accuracy::default();
+    let mut right = 0;
     for face in plans.iter().flatten() {
         let f = [
             f64::from(face.x_mm),
             f64::from(face.y_mm),
             f64::from(face.z_mm),
         ];
-        let dist = |t: &[f64; 3]| (0..3).map(|i| (t[i] - f[i]).powi(2)).sum::<f64>();
-        if let Some((top, layer)) = tops.iter().min_by(|a, b| dist(&a.0).total_cmp(&dist(&b.0))) {
-            total += 1;
-            right += usize::from(*layer == face.layer);
-            max_err = max_err.max((top[2] - f[2]).abs());
+        let dist = |t: &[f64; 3]| (0..3).map(|i| (t[i] - f[i]).powi(2)).sum::<f64>().sqrt();
+        let nearest = tops.iter().min_by(|a, b| dist(&a.0).total_cmp(&dist(&b.0)));
+        match nearest {
+            Some((top, layer, edge)) if dist(top) <= edge / 2.0 => {
+                acc.faces += 1;
+                right += usize::from(*layer == face.layer);
+                acc.max_z_error_mm = acc.max_z_error_mm.max((top[2] - f[2]).abs());
+                acc.max_xy_error_mm = acc
+                    .max_xy_error_mm
+                    .max((top[0] - f[0]).hypot(top[1] - f[1]));
+            }
+            _ => acc.unmatched += 1,
         }
     }
-    (
-        if total == 0 {
-            0.0
-        } else {
-            100.0 * right as f64 / total as f64
-        },
-        max_err,
-    )
+    if acc.faces > 0 {
+        acc.layer_accuracy_percent = 100.0 * right as f64 / acc.faces as f64;
+    }
+    acc
 }
 
 /// Collisions and the final tray count from the twin's event log.
@@ -241,7 +261,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     drop(twin);
 
     let (collisions, tray_count) = twin_outcome(&out.join("twin-events.jsonl"))?;
-    let (layer_accuracy_percent, max_z_error_mm) = layer_accuracy(&world, &summary.plans);
     let report = DemoSummary {
         scene: scene.display().to_string(),
         workpieces: world.cubes.len(),
@@ -252,8 +271,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         collisions,
         faults: summary.faults,
         final_state: summary.final_state.clone(),
-        layer_accuracy_percent,
-        max_z_error_mm,
+        perception: accuracy(&world, &summary.plans),
         cycle_ms: cycle_stats(&summary.cycle_times),
     };
     let json = serde_json::to_string_pretty(&report)?;

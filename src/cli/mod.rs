@@ -1,6 +1,7 @@
 //! Subcommands of the `pickcell` binary. Each module owns its clap `Args`
 //! and a `run` function; `main.rs` only dispatches.
 
+pub mod calib;
 pub mod camera;
 pub mod config;
 pub mod console;

@@ -165,7 +165,7 @@ pub struct BenchArgs {
 
 /// A generated held-out scene: `i` decides size, count and layers.
 pub fn random_scene(seed: u64, i: u32) -> anyhow::Result<World> {
-    let edge = if i % 2 == 0 { 10.0 } else { 5.0 };
+    let edge = if i.is_multiple_of(2) { 10.0 } else { 5.0 };
     let layers = 1 + i % 3;
     let count = layers * 2 + (i / 3) % 5;
     let text = format!(

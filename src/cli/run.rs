@@ -38,9 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         stop: Box::new(move || stop.requested()),
     })?;
     tracing::info!(?summary, "stopped");
-    Ok(if summary.final_state == "Done" {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    // Done (bin empty) and Stopped (a requested stop, safely carried out)
+    // are both a clean end; faults and errors surface as Err above.
+    Ok(ExitCode::SUCCESS)
 }

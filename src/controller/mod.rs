@@ -82,6 +82,12 @@ fn arm_timeouts(t: &config::ArmTimeouts) -> ArmTimeouts {
     }
 }
 
+/// The time budget of the whole perception chain, ms.
+fn perception_budget_ms(config: &Config) -> u64 {
+    let b = &config.budgets;
+    u64::from(b.rectify_ms + b.stereo_ms + b.segment_ms + b.fuse_ms + b.plan_ms)
+}
+
 fn cell_config(config: &Config) -> CellConfig {
     let um = |mm: f64| (mm * 1000.0).round() as i32;
     let mut cell = CellConfig::default();
@@ -92,6 +98,12 @@ fn cell_config(config: &Config) -> CellConfig {
         r_mdeg: um(config.place.r_deg),
     };
     cell.timeouts.home_ms = u64::from(config.arm.timeouts.home_ms);
+    // An overrun is an event; only a perception that takes twice its whole
+    // budget is a fault.
+    cell.timeouts.perceive_ms = cell
+        .timeouts
+        .perceive_ms
+        .max(2 * perception_budget_ms(config));
     cell.same_workpiece_um = um(config.workpiece.position_tolerance_mm);
     cell
 }
@@ -161,6 +173,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         speeds: config.speeds.clone(),
         verifying: false,
         skipped: perceiver::Skipped::new(),
+        ready_sent: false,
     };
     let mut summary = Summary {
         final_state: String::new(),
@@ -195,6 +208,14 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
             for action in &actions {
                 io.execute(action)?;
             }
+        }
+        // READY normally follows the first verified frame. A cell that
+        // faults before that (a workpiece held at boot) is still up and
+        // waiting for the technician: without READY systemd would kill and
+        // restart it in a loop, never giving the technician a window.
+        if cell.state() == State::Fault && !io.ready_sent {
+            notify::ready("fault: acknowledge on the console")?;
+            io.ready_sent = true;
         }
         if cell.state() == State::Idle && autostart && !started {
             started = true;
@@ -322,17 +343,12 @@ fn spawn_perceiver(
         same_workpiece_mm: config.workpiece.position_tolerance_mm,
         edge_mm: config.workpiece.edge_mm,
     };
-    let b = &config.budgets;
-    let budget = Duration::from_millis(u64::from(
-        b.rectify_ms + b.stereo_ms + b.segment_ms + b.fuse_ms + b.plan_ms,
-    ));
     let perceiver = Perceiver {
         subscriber,
         perception,
-
         geometry,
-        frame_timeout: Duration::from_millis(u64::from(b.capture_ms).max(2000)),
-        budget,
+        frame_timeout: Duration::from_millis(u64::from(config.budgets.capture_ms).max(2000)),
+        budget: Duration::from_millis(perception_budget_ms(config)),
         report,
     };
     Ok(std::thread::Builder::new()
@@ -352,13 +368,18 @@ struct Io {
     verifying: bool,
     /// The cell's skipped workpieces, as of the last event.
     skipped: perceiver::Skipped,
+    ready_sent: bool,
 }
 
 impl Io {
     fn note_skipped(&mut self, cell: &Cell) {
         if cell.skipped().len() != self.skipped.len() {
             let mm = |um: i32| um as f32 / 1000.0;
-            self.skipped = cell.skipped().iter().map(|t| [mm(t.pose.x_um), mm(t.pose.y_um)]).collect();
+            self.skipped = cell
+                .skipped()
+                .iter()
+                .map(|t| [mm(t.pose.x_um), mm(t.pose.y_um)])
+                .collect();
         }
     }
 
@@ -384,7 +405,13 @@ impl Io {
             }
             Action::Plan { frame_seq, epoch } => {
                 let skipped = self.skipped.clone();
-                self.jobs.send(Job::Plan { frame_seq, epoch, skipped }).map_err(perception_gone)?
+                self.jobs
+                    .send(Job::Plan {
+                        frame_seq,
+                        epoch,
+                        skipped,
+                    })
+                    .map_err(perception_gone)?
             }
             Action::Log(record) => {
                 tracing::info!(?record, "cell");
@@ -394,7 +421,10 @@ impl Io {
                         .context("committing to the production log")?;
                 }
             }
-            Action::Notify(Notify::Ready) => notify::ready("picking")?,
+            Action::Notify(Notify::Ready) => {
+                notify::ready("picking")?;
+                self.ready_sent = true;
+            }
             Action::Notify(Notify::Watchdog) => {
                 self.watchdog.healthy(Instant::now())?;
             }

@@ -13,6 +13,9 @@ use crate::plan::select::{Choice, NoPick};
 use crate::plan::{table, Plan};
 
 /// What the control loop asks of the perception thread.
+// `Plan` carries its bounded skip list by value (256 bytes): a job is sent
+// a few times a cycle, and boxing it would allocate every cycle.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Job {
     /// Get a pair captured after now.
@@ -24,7 +27,11 @@ pub enum Job {
     },
     /// Turn the held pair's plan into a pick for `epoch`, never at the
     /// places of workpieces the cell gave up on.
-    Plan { frame_seq: u64, epoch: u32, skipped: Skipped },
+    Plan {
+        frame_seq: u64,
+        epoch: u32,
+        skipped: Skipped,
+    },
 }
 
 /// Places (cell frame x, y, mm) of the workpieces the cell gave up on.
@@ -124,10 +131,18 @@ impl Perceiver {
                 Job::Perceive { frame_seq, check } => {
                     self.perceive(held.as_ref(), frame_seq, check, &out)
                 }
-                Job::Plan { frame_seq, epoch, skipped } => {
+                Job::Plan {
+                    frame_seq,
+                    epoch,
+                    skipped,
+                } => {
                     let within = self.geometry.same_workpiece_mm as f32;
                     self.perception.exclude(&skipped, within);
-                    Outcome::Planned { epoch, frame_seq, pick: self.pick(self.perception.plan()) }
+                    Outcome::Planned {
+                        epoch,
+                        frame_seq,
+                        pick: self.pick(self.perception.plan()),
+                    }
                 }
             };
             if out.send(outcome).is_err() {

@@ -16,6 +16,8 @@ use crate::vision::instance::Mask;
 const PROBE_PX: [f32; 3] = [3.0, 5.0, 8.0];
 /// A surface this much above the face hides it, mm.
 const HIGHER_MM: f32 = 1.0;
+/// A pixel within this height of the face lies on it, mm.
+const ON_FACE_MM: f32 = 1.0;
 
 /// The whole face's centre in the cell frame (x, y mm), for a face of edge
 /// `edge_mm` at cell angle `angle_deg`; `None` when the point map refuses
@@ -54,7 +56,17 @@ pub fn whole_face_centre(
     let [cx, cy] = face.centre_mm;
     // Extremes along each axis: (min value, pixel there, max value, pixel).
     let mut ext = [(f32::INFINITY, [0.0; 2], f32::NEG_INFINITY, [0.0; 2]); 2];
-    for (u, v) in mask.pixels() {
+    let z = face.z_mm;
+    // Only pixels that lie on the face count: a mask that spills onto a
+    // neighbour's face (two faces merged by the segmentation) would
+    // otherwise stretch the extent.
+    let on_face = |u: u32, v: u32| match disparity.get(u, v) {
+        Some(q) if q != INVALID_DISPARITY => map
+            .point(u as f32, v as f32, q)
+            .is_some_and(|p| (p[2] - z).abs() <= ON_FACE_MM),
+        _ => false,
+    };
+    for (u, v) in mask.pixels().filter(|&(u, v)| on_face(u, v)) {
         let (u, v) = (u as f32, v as f32);
         let (du, dv) = (u - u0, v - v0);
         let x = j[0][0] * du + j[0][1] * dv;
@@ -69,7 +81,9 @@ pub fn whole_face_centre(
             }
         }
     }
-    let z = face.z_mm;
+    if !ext[0].0.is_finite() {
+        return None;
+    }
     // Is the surface beyond pixel `at`, `dir` (cell mm, unit) outwards, higher?
     let hidden = |at: [f32; 2], dir: [f32; 2]| {
         let step = [

@@ -56,9 +56,23 @@ pub struct Span {
 /// A filled mask stored as row runs, sorted by row then column, never
 /// overlapping or touching. Runs are compact for convex blobs (one per row),
 /// quick to iterate, and `refill` reuses the allocation every cycle.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Default, PartialEq, Eq)]
 pub struct Mask {
     spans: Vec<Span>,
+}
+
+// By hand, because the derived `clone_from` would allocate anew instead of
+// reusing the runs' buffer, and the cell copies masks every frame.
+impl Clone for Mask {
+    fn clone(&self) -> Self {
+        Mask {
+            spans: self.spans.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.spans.clone_from(&source.spans);
+    }
 }
 
 impl Mask {
@@ -154,7 +168,7 @@ impl Mask {
 }
 
 /// One workpiece detection.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub struct Instance {
     /// Stable number within one frame (the plan table's `No`).
     pub id: u32,
@@ -164,6 +178,31 @@ pub struct Instance {
     pub bbox: BBox,
     /// The filled top-face mask in image coordinates.
     pub mask: Mask,
+}
+
+// By hand so that `clone_from` reuses the mask's buffer (see `Mask`).
+impl Clone for Instance {
+    fn clone(&self) -> Self {
+        Instance {
+            id: self.id,
+            class: self.class,
+            score: self.score,
+            bbox: self.bbox,
+            mask: self.mask.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        let Instance {
+            id,
+            class,
+            score,
+            bbox,
+            mask,
+        } = source;
+        (self.id, self.class, self.score, self.bbox) = (*id, *class, *score, *bbox);
+        self.mask.clone_from(mask);
+    }
 }
 
 #[cfg(test)]

@@ -64,6 +64,11 @@ pub struct SegmentConfig {
     pub min_core_cells: u32,
     /// Instances whose mean face probability is below this are dropped.
     pub min_score: f32,
+    /// Instances smaller than this (image pixels) are dropped: on the
+    /// held-out twin set all 55 of them were false detections, and a face
+    /// this small (under a quarter of a 5 mm face at the reference rig) is
+    /// no grip anyway.
+    pub min_area_px: f32,
     /// An instance whose bounding box's longer side (image pixels) reaches
     /// this is a 10 mm cube, below it a 5 mm one. The longer side, not the
     /// area, because a half-hidden cube still shows one whole edge. The
@@ -80,6 +85,7 @@ impl Default for SegmentConfig {
             core_threshold: 0.5,
             min_core_cells: 2,
             min_score: 0.5,
+            min_area_px: 400.0,
             split_side_px: 75.0,
         }
     }
@@ -102,6 +108,12 @@ impl SegmentConfig {
             return Err(SegmentError::Config(format!(
                 "min_score = {} must lie in 0..1",
                 self.min_score
+            )));
+        }
+        if !(self.min_area_px >= 0.0 && self.min_area_px.is_finite()) {
+            return Err(SegmentError::Config(format!(
+                "min_area_px = {} must be a finite number of pixels, at least 0",
+                self.min_area_px
             )));
         }
         // Two cells per seed keep the instance count below u16::MAX.
@@ -356,9 +368,11 @@ impl Segmenter {
     /// Seeds from connected cores, growth over face cells, per-instance
     /// score; fills `grid` with kept instance ids.
     fn label_grid(&mut self, logits: &[f32]) {
+        let cell_px = (self.roi.width * self.roi.height) as f32 / (self.out_w * self.out_h) as f32;
         label_grid(
             logits,
             (self.out_w, self.out_h),
+            cell_px,
             &self.config,
             &mut self.grid,
             &mut self.queue,
@@ -452,6 +466,7 @@ impl Segmenter {
 fn label_grid(
     logits: &[f32],
     (w, h): (usize, usize),
+    cell_px: f32,
     config: &SegmentConfig,
     grid: &mut [u16],
     queue: &mut VecDeque<u32>,
@@ -515,10 +530,11 @@ fn label_grid(
         }
     }
 
-    // 3. Keep confident instances, renumbered 1..n.
+    // 3. Keep confident, large enough instances, renumbered 1..n.
     let mut kept = 0u16;
     for t in tallies.iter_mut().skip(1) {
-        if t.prob_sum / t.cells as f32 >= config.min_score {
+        let cells = t.cells as f32;
+        if t.prob_sum / cells >= config.min_score && cells * cell_px >= config.min_area_px {
             kept += 1;
             t.keep_as = kept;
         }
@@ -606,24 +622,41 @@ mod tests {
         [plane(&face), plane(&core)].concat()
     }
 
-    fn run_grid(logits: &[f32], size: (usize, usize)) -> (Vec<u16>, Vec<Tally>) {
+    /// Labels a grid whose cells are 4 x 4 image pixels.
+    fn run_grid(
+        logits: &[f32],
+        size: (usize, usize),
+        config: &SegmentConfig,
+    ) -> (Vec<u16>, Vec<Tally>) {
         let mut grid = vec![0; size.0 * size.1];
         let (mut queue, mut tallies) = (VecDeque::new(), Vec::new());
-        let config = SegmentConfig::default();
-        label_grid(logits, size, &config, &mut grid, &mut queue, &mut tallies);
+        label_grid(
+            logits,
+            size,
+            16.0,
+            config,
+            &mut grid,
+            &mut queue,
+            &mut tallies,
+        );
         (grid, tallies)
     }
 
-    #[test]
-    fn touching_faces_with_separate_cores_are_two_instances() {
-        // Two 6x6 faces side by side with no gap; cores 2x2 in each centre.
+    /// Two 6x6 faces side by side with no gap; cores 2x2 in each centre.
+    fn touching_faces() -> ((usize, usize), Vec<f32>) {
         let size = (14, 8);
         let l = logits(
             size,
             |x, y| (1..13).contains(&x) && (1..7).contains(&y),
             |x, y| (x == 3 || x == 4 || x == 9 || x == 10) && (y == 3 || y == 4),
         );
-        let (grid, tallies) = run_grid(&l, size);
+        (size, l)
+    }
+
+    #[test]
+    fn touching_faces_with_separate_cores_are_two_instances() {
+        let (size, l) = touching_faces();
+        let (grid, tallies) = run_grid(&l, size, &SegmentConfig::default());
         let at = |x: usize, y: usize| grid[y * size.0 + x];
         assert_eq!(at(1, 1), 1);
         assert_eq!(at(6, 6), 1);
@@ -636,6 +669,20 @@ mod tests {
     }
 
     #[test]
+    fn instances_below_the_minimum_area_are_dropped() {
+        // Each face is 36 cells of 16 px = 576 px.
+        let (size, l) = touching_faces();
+        let config = |min_area_px| SegmentConfig {
+            min_area_px,
+            ..SegmentConfig::default()
+        };
+        let (grid, _) = run_grid(&l, size, &config(576.0));
+        assert_eq!(grid.iter().max(), Some(&2));
+        let (grid, _) = run_grid(&l, size, &config(577.0));
+        assert!(grid.iter().all(|&g| g == 0));
+    }
+
+    #[test]
     fn faces_without_a_core_and_lone_core_cells_are_dropped() {
         let size = (10, 10);
         // A face with no core at all, and one whose core is a single cell.
@@ -644,7 +691,11 @@ mod tests {
             |x, y| (x < 3 && y < 3) || (x > 5 && y > 5),
             |x, y| x == 8 && y == 8,
         );
-        let (grid, _) = run_grid(&l, size);
+        let config = SegmentConfig {
+            min_area_px: 0.0,
+            ..SegmentConfig::default()
+        };
+        let (grid, _) = run_grid(&l, size, &config);
         assert!(grid.iter().all(|&g| g == 0));
     }
 
@@ -662,5 +713,12 @@ mod tests {
             ..SegmentConfig::default()
         };
         assert!(bad.validate().is_err());
+        let bad = SegmentConfig {
+            min_area_px: f32::NAN,
+            ..SegmentConfig::default()
+        };
+        assert!(
+            matches!(bad.validate(), Err(SegmentError::Config(m)) if m.contains("min_area_px"))
+        );
     }
 }

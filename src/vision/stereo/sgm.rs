@@ -98,8 +98,8 @@ impl Workspace {
             down: vec![0; rows * dirs * rw * dp],
             total: vec![0; rw * dp],
             horizontal: vec![0; 2 * dp],
-            vertical_prev: vec![0; dirs * (rw + 2) * dp],
-            vertical_cur: vec![0; dirs * (rw + 2) * dp],
+            vertical_prev: guarded_slots(dirs * (rw + 2), dp),
+            vertical_cur: guarded_slots(dirs * (rw + 2), dp),
             vertical_prev_min: vec![0; dirs * (rw + 2)],
             vertical_cur_min: vec![0; dirs * (rw + 2)],
             scratch: vec![0; dp],
@@ -109,13 +109,36 @@ impl Workspace {
     }
 }
 
+/// u16::MAX elements before every vertical-path slot (and after the last):
+/// the d - 1 and d + 1 neighbours are then plain unaligned loads.
+const GUARD: usize = super::simd::MAX_LANES;
+
+/// `slots` zeroed vectors of `dp` costs, each after a guard.
+fn guarded_slots(slots: usize, dp: usize) -> Vec<u16> {
+    let mut v = vec![0; slots * (dp + GUARD) + GUARD];
+    reset_guarded(&mut v, dp);
+    v
+}
+
+/// Zero every slot (a path starts at the edge), keep the guards.
+fn reset_guarded(v: &mut [u16], dp: usize) {
+    for chunk in v.chunks_mut(dp + GUARD) {
+        let (guard, data) = chunk.split_at_mut(GUARD.min(chunk.len()));
+        guard.fill(u16::MAX);
+        data.fill(0);
+    }
+}
+
 /// One path step for one pixel: reads the predecessor's costs `prev`
 /// (whose minimum is `prev_min`), writes this pixel's into `cur` (may be
 /// `prev`: every vector is read before it is overwritten) and hands each
 /// vector of them, with its offset, to `emit`. Returns their minimum.
 ///
 /// # Safety
-/// All pointers valid for `dp` elements, `dp` a multiple of `L::N`.
+/// All pointers valid for `dp` elements, `dp` a multiple of `L::N`; with
+/// `guarded`, `prev[-1]` and `prev[dp]` are readable and u16::MAX (this
+/// reads the neighbours from memory instead of shuffling; not for `cur ==
+/// prev`, where the loads would wait on the stores just made).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn step<L: Lanes>(
@@ -123,6 +146,7 @@ unsafe fn step<L: Lanes>(
     prev: *const u16,
     prev_min: u16,
     cur: *mut u16,
+    guarded: bool,
     mut emit: impl FnMut(usize, L::V),
     dp: usize,
     p1: u16,
@@ -144,7 +168,12 @@ unsafe fn step<L: Lanes>(
             } else {
                 sentinel
             };
-            let neighbours = L::min(L::shift_up(before, here), L::shift_down(here, after));
+            let neighbours = if guarded {
+                let at = prev.add(k * L::N);
+                L::min(L::load(at.sub(1)), L::load(at.add(1)))
+            } else {
+                L::min(L::shift_up(before, here), L::shift_down(here, after))
+            };
             // Every term is >= prev_min, so the subtraction cannot wrap.
             let best = L::min(L::min(here, L::adds(neighbours, p1)), cap);
             let value = L::add(L::load(cost.add(k * L::N)), L::sub(best, pm));
@@ -256,7 +285,7 @@ pub unsafe fn match_band<L: Lanes>(
     let row_bytes = dirs.len() * plane;
 
     // Downwards: the paths from the row above, stored per direction.
-    ws.vertical_prev.fill(0);
+    reset_guarded(&mut ws.vertical_prev, dp);
     ws.vertical_prev_min.fill(0);
     for r in 0..rows {
         // SAFETY: the CPU supports L (the caller's contract).
@@ -274,7 +303,7 @@ pub unsafe fn match_band<L: Lanes>(
     // Upwards: the stored paths plus the paths from the row below and both
     // horizontal paths (interleaved: two independent dependency chains per
     // iteration), summed into a row buffer, then the decision for that row.
-    ws.vertical_prev.fill(0);
+    reset_guarded(&mut ws.vertical_prev, dp);
     ws.vertical_prev_min.fill(0);
     for r in (0..rows).rev() {
         // SAFETY: as above.
@@ -312,6 +341,7 @@ pub unsafe fn match_band<L: Lanes>(
                     h,
                     min_lr,
                     h,
+                    false,
                     add_into::<L>(total.add(a)),
                     dp,
                     p1,
@@ -323,6 +353,7 @@ pub unsafe fn match_band<L: Lanes>(
                     h2,
                     min_rl,
                     h2,
+                    false,
                     add_into::<L>(total.add(b)),
                     dp,
                     p1,
@@ -354,22 +385,25 @@ fn vertical_path<L: Lanes>(
     p2: u16,
     mut emit: impl FnMut(usize, usize, L::V),
 ) {
-    let stride = (rw + 2) * dp;
-    let prev = &ws.vertical_prev[k * stride..(k + 1) * stride];
+    let slot = dp + GUARD;
+    // Direction k's slots, each after its guard, plus the guard that follows.
+    let span = k * (rw + 2) * slot..(k + 1) * (rw + 2) * slot + GUARD;
+    let prev = &ws.vertical_prev[span.clone()];
     let prev_min = &ws.vertical_prev_min[k * (rw + 2)..(k + 1) * (rw + 2)];
-    let cur = &mut ws.vertical_cur[k * stride..(k + 1) * stride];
+    let cur = &mut ws.vertical_cur[span];
     let cur_min = &mut ws.vertical_cur_min[k * (rw + 2)..(k + 1) * (rw + 2)];
     for i in 0..rw {
         // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
         let from = (i as isize + 1 + dx) as usize;
-        // SAFETY: from and i + 1 are < rw + 2 slots of dp elements; the cost
-        // row holds rw vectors of dp.
+        // SAFETY: from and i + 1 are < rw + 2 guarded slots; the cost row
+        // holds rw vectors of dp.
         cur_min[i + 1] = unsafe {
             step::<L>(
                 ws.cost.as_ptr().add(i * dp),
-                prev.as_ptr().add(from * dp),
+                prev.as_ptr().add(from * slot + GUARD),
                 prev_min[from],
-                cur.as_mut_ptr().add((i + 1) * dp),
+                cur.as_mut_ptr().add((i + 1) * slot + GUARD),
+                true,
                 |o, v| emit(i, o, v),
                 dp,
                 p1,
