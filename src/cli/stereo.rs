@@ -72,7 +72,7 @@ pub struct MatcherArgs {
     /// Small disparity step penalty (census bits).
     #[arg(long, default_value_t = StereoParams::default().p1)]
     pub p1: u16,
-    /// Large disparity step penalty (census bits, at most 512).
+    /// Large disparity step penalty (census bits, at most 193).
     #[arg(long, default_value_t = StereoParams::default().p2)]
     pub p2: u16,
     /// Uniqueness margin, percent (0 disables).

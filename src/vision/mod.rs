@@ -3,11 +3,11 @@
 
 pub mod angle;
 pub mod corners;
+pub mod depth;
 pub mod fuse;
 pub mod instance;
 pub mod layers;
-pub mod segment;
-pub mod depth;
 pub mod pfm;
 pub mod rectify;
+pub mod segment;
 pub mod stereo;

@@ -2,9 +2,9 @@
 //! simulated DOBOT Magician and the simulated stereo cameras.
 
 pub mod arm;
+pub mod dataset;
 pub mod events;
 pub mod faults;
-pub mod dataset;
 pub mod render;
 pub mod scene;
 pub mod serve;

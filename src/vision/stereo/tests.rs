@@ -116,6 +116,20 @@ fn bad_sizes_and_bands_are_named() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("[20, 20)"), "{err}");
+    let too_steep = StereoParams {
+        p2: MAX_P2 + 1,
+        ..StereoParams::default()
+    };
+    let err = StereoMatcher::new(
+        64,
+        32,
+        Band { dmin: 2, dmax: 18 },
+        Roi::full(64, 32),
+        too_steep,
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("p2 <= 193"), "{err}");
     let mut m = StereoMatcher::new(
         64,
         32,
