@@ -148,8 +148,8 @@ pub struct Perception {
     matcher: StereoMatcher,
     disparity: Vec<u16>,
     segmenter: Segmenter,
-    // The last frame's instances, copied out of the segmenter's pool with
-    // clone_from so that their mask buffers are reused from frame to frame.
+    // The last frame's instances, copied out of the segmenter's pool into
+    // buffers reused from frame to frame.
     instances: Vec<Instance>,
     planner: Planner,
     reprojector: Reprojector,
@@ -214,7 +214,13 @@ impl Perception {
         let found = segmentation.instances;
         self.instances.truncate(found.len());
         for (kept, new) in self.instances.iter_mut().zip(found) {
-            kept.clone_from(new);
+            // Field by field: a derived clone_from would reallocate the mask.
+            kept.id = new.id;
+            kept.class = new.class;
+            kept.score = new.score;
+            kept.bbox = new.bbox;
+            kept.mask
+                .refill(new.mask.bbox(), |x, y| new.mask.contains(x, y));
         }
         self.instances
             .extend_from_slice(&found[self.instances.len()..]);
