@@ -22,7 +22,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{rngs::ChaCha8Rng, RngExt, SeedableRng};
 use serde::Serialize;
 
-use crate::render::output::{save_gray16, save_gray8, top_face, OutputError};
+use crate::render::output::{save_gray16, save_gray8, OutputError};
 use crate::render::{Eye, Light, RenderConfig, Renderer, Truth};
 use crate::scene::generate::{generate, GenerateSpec};
 use crate::scene::layer;
@@ -173,7 +173,7 @@ pub fn write_dataset(
             if area < MIN_AREA_PX {
                 continue;
             }
-            let (normal, _) = top_face(cube);
+            let (normal, _) = cube.top_face();
             coco.annotations.push(CocoAnnotation {
                 id: coco.annotations.len() as u64 + 1,
                 image_id: id,

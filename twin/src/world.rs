@@ -50,12 +50,19 @@ impl Cube {
         Point3::from(self.pose.translation.vector)
     }
 
+    /// The face that points most upwards: (outward normal, centre).
+    pub fn top_face(&self) -> (Vector3<f64>, Point3<f64>) {
+        let (axis, normal) = (0..3)
+            .map(|i| (i, self.pose.rotation * Vector3::ith(i, 1.0)))
+            .max_by(|a, b| a.1.z.abs().total_cmp(&b.1.z.abs()))
+            .map(|(i, n)| (i, if n.z < 0.0 { -n } else { n }))
+            .unwrap_or((2, Vector3::z()));
+        (normal, self.centre() + normal * self.size_mm[axis] / 2.0)
+    }
+
     /// Tilt of the cube's up-most face normal from vertical, degrees.
     pub fn tilt_deg(&self) -> f64 {
-        let best = (0..3)
-            .map(|axis| (self.pose.rotation * Vector3::ith(axis, 1.0)).z.abs())
-            .fold(0.0, f64::max);
-        best.clamp(-1.0, 1.0).acos().to_degrees()
+        self.top_face().0.z.clamp(-1.0, 1.0).acos().to_degrees()
     }
 }
 

@@ -297,7 +297,7 @@ fn suction_at(dx: f64, tilt_deg: f64) -> (Arm, World, Vec<ArmEvent>) {
     w.cubes.push(cube(1, [200.0, 0.0, 5.0], 0.0, tilt_deg));
     let mut a = arm(ToolKind::SuctionCup);
     send(&mut a, &mut w, Command::QueueStart);
-    let top = tool::top_face(&w.cubes[0]).1.z + w.stage_z_mm;
+    let top = w.cubes[0].top_face().1.z + w.stage_z_mm;
     queue(&mut a, &mut w, movl(200.0 + dx, 0.0, top + 5.0, 0.0));
     queue(&mut a, &mut w, suction(true));
     let down = queue(&mut a, &mut w, movl(200.0 + dx, 0.0, top, 0.0));

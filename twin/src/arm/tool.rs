@@ -68,16 +68,6 @@ pub fn tool_frame(x: f64, y: f64, z_above_stage: f64, r_deg: f64) -> Isometry3<f
     )
 }
 
-/// The face of a cube that points most upwards: (outward normal, centre).
-pub fn top_face(cube: &Cube) -> (Vector3<f64>, Point3<f64>) {
-    let (axis, normal) = (0..3)
-        .map(|i| (i, cube.pose.rotation * Vector3::ith(i, 1.0)))
-        .max_by(|a, b| a.1.z.abs().total_cmp(&b.1.z.abs()))
-        .map(|(i, n)| (i, if n.z < 0.0 { -n } else { n }))
-        .unwrap_or((2, Vector3::z()));
-    (normal, cube.centre() + normal * cube.size_mm[axis] / 2.0)
-}
-
 /// Why a tool actuation took nothing.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 #[serde(tag = "reason", rename_all = "snake_case")]
@@ -111,7 +101,7 @@ pub fn suction_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
     let tip = Point3::from(tool.translation.vector);
     let mut best = Err(Miss::NothingThere);
     for cube in world.in_bin() {
-        let (normal, face) = top_face(cube);
+        let (normal, face) = cube.top_face();
         // In contact: the tip is at the face height (within the contact
         // band) and over the face.
         if (tip.z - face.z).abs() > g.contact_mm || !over_face(cube, &tip, g.cup_radius_mm) {
@@ -146,7 +136,7 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
     let tip = Point3::from(tool.translation.vector);
     let closing = tool.rotation * Vector3::x();
     let between = world.in_bin().find(|c| {
-        let (_, top) = top_face(c);
+        let (_, top) = c.top_face();
         let bottom_z = 2.0 * c.centre().z - top.z;
         (c.centre().xy() - tip.xy()).norm() <= g.jaw_centre_tolerance_mm
             && tip.z < top.z

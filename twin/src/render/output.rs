@@ -2,12 +2,12 @@
 
 use std::path::Path;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::{pfm, ArmOccluder, Coverage, Eye, Renderer, Truth};
 use crate::scene::layer;
-use crate::world::{Cube, Defect, Place, World};
+use crate::world::{Defect, Place, World};
 
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {message}")]
@@ -62,22 +62,6 @@ pub struct CubeTruth {
     pub top_face_centre_px_right: Option<[f64; 2]>,
 }
 
-/// The outward normal (world) and centre of a cube's upper-most face.
-pub fn top_face(cube: &Cube) -> (Vector3<f64>, Point3<f64>) {
-    let (axis, sign) = (0..3)
-        .map(|i| {
-            let z = (cube.pose.rotation * Vector3::ith(i, 1.0)).z;
-            (i, z.signum())
-        })
-        .max_by(|a, b| {
-            let up = |(i, s): (usize, f64)| s * (cube.pose.rotation * Vector3::ith(i, 1.0)).z;
-            up(*a).total_cmp(&up(*b))
-        })
-        .expect("three axes");
-    let normal = cube.pose.rotation * Vector3::ith(axis, sign);
-    (normal, cube.centre() + normal * (cube.size_mm[axis] / 2.0))
-}
-
 impl TruthFile {
     pub fn new(renderer: &Renderer, world: &World, coverage: &Coverage, noise_seed: u64) -> Self {
         let cam = renderer.camera(Eye::Left);
@@ -86,7 +70,7 @@ impl TruthFile {
             .iter()
             .enumerate()
             .map(|(i, cube)| {
-                let (normal, top) = top_face(cube);
+                let (normal, top) = cube.top_face();
                 let px = |eye| renderer.project(eye, world, &top).map(|p| [p.x, p.y]);
                 let q = cube.pose.rotation;
                 // The top face's in-plane edge direction, folded into 0..90.

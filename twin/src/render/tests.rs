@@ -6,7 +6,7 @@ use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
-use super::output::{render_pair, top_face, RenderedPair};
+use super::output::{render_pair, RenderedPair};
 use super::{ArmOccluder, Eye, RenderConfig, Renderer};
 use crate::scene::geometry::OrientedBox;
 use crate::world::World;
@@ -59,7 +59,7 @@ fn back_project(world: &World, x: usize, y: usize, depth: f32) -> Point3<f64> {
 /// projected by the calibration (perspective shifts it from the image of
 /// the face centre by up to a quarter pixel here).
 fn projected_top_face_centroid(world: &World, cube: &crate::world::Cube) -> Point2<f64> {
-    let (normal, centre) = top_face(cube);
+    let (normal, centre) = cube.top_face();
     let axes: Vec<usize> = (0..3)
         .filter(|&k| {
             (cube.pose.rotation * Vector3::ith(k, 1.0))
@@ -92,7 +92,7 @@ fn top_face_masks_sit_where_the_calibration_projects_them() {
     let mut checked = 0;
     for (cube, truth) in world.cubes.iter().zip(&pair.file.cubes) {
         let centre_px = renderer()
-            .project(Eye::Left, world, &top_face(cube).1)
+            .project(Eye::Left, world, &cube.top_face().1)
             .unwrap();
         assert_eq!(truth.top_face_centre_px, Some([centre_px.x, centre_px.y]));
         if truth.visible_fraction < 1.0 {
@@ -133,7 +133,7 @@ fn rendered_depth_lies_on_the_scene_surfaces() {
         let p = back_project(world, i % w, i / w, depth);
         if id != 0 {
             let cube = world.cubes.iter().find(|c| c.id == u32::from(id)).unwrap();
-            let (normal, centre) = top_face(cube);
+            let (normal, centre) = cube.top_face();
             let off = (p - centre).dot(&normal);
             assert!(
                 off.abs() < 0.02,
