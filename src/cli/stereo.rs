@@ -130,15 +130,19 @@ impl MatcherArgs {
     }
 }
 
-fn parse_bin(text: &str) -> Result<WorkingVolume, String> {
-    let v: Vec<f64> = text
-        .split(',')
+/// Comma-separated values; `what` names one in the error.
+fn parse_list<T: std::str::FromStr>(text: &str, what: &str) -> Result<Vec<T>, String> {
+    text.split(',')
         .map(|p| {
             p.trim()
-                .parse::<f64>()
-                .map_err(|_| format!("{p:?} is not a number"))
+                .parse::<T>()
+                .map_err(|_| format!("{p:?} is not {what}"))
         })
-        .collect::<Result<_, _>>()?;
+        .collect()
+}
+
+fn parse_bin(text: &str) -> Result<WorkingVolume, String> {
+    let v: Vec<f64> = parse_list(text, "a number")?;
     match v[..] {
         [cx, cy, w, d, floor, rim] if w > 0.0 && d > 0.0 && rim > floor => {
             Ok(WorkingVolume::rectangle([cx, cy], [w, d], floor, rim))
@@ -153,14 +157,7 @@ fn parse_bin(text: &str) -> Result<WorkingVolume, String> {
 }
 
 fn parse_roi(text: &str) -> Result<Roi, String> {
-    let v: Vec<usize> = text
-        .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<usize>()
-                .map_err(|_| format!("{p:?} is not a pixel coordinate"))
-        })
-        .collect::<Result<_, _>>()?;
+    let v: Vec<usize> = parse_list(text, "a pixel coordinate")?;
     match v[..] {
         [x0, y0, x1, y1] if x0 < x1 && y0 < y1 => Ok(Roi { x0, y0, x1, y1 }),
         [_, _, _, _] => Err(format!("{text:?}: need x0 < x1 and y0 < y1")),
