@@ -145,6 +145,17 @@ fi
 bin=$(realpath "${1:?usage: run-in-pid1.sh BINARY}")
 [[ -x $bin ]] || { echo "not executable: $bin" >&2; exit 2; }
 
+# Machines that cannot host a PID-1 systemd skip loudly; anything else that
+# goes wrong below is a failure.
+if [[ $(id -u) -ne 0 ]]; then
+    echo "skipped: needs root (run with sudo)" >&2
+    exit 0
+fi
+if ! unshare --pid --fork --mount --mount-proc --net --uts --ipc --cgroup true 2>/dev/null; then
+    echo "skipped: this machine does not allow the namespaces (unshare failed)" >&2
+    exit 0
+fi
+
 # A cgroup of our own on the host's cgroup2 hierarchy becomes the root of
 # the namespace's; systemd builds its tree inside it.
 if [[ $(stat -fc %T /sys/fs/cgroup) == cgroup2fs ]]; then
