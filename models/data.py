@@ -87,18 +87,71 @@ def load_coco(directory, annotations=None):
         yield path, gray, anns
 
 
+def load_fast(directory):
+    """Like `load_coco`, from the dataset's `top_faces/` id images (the same
+    pixels as the RLE masks) instead of decoding RLE. Yields (gray image,
+    list of mask crops, list of their boxes x0, y0, x1, y1)."""
+    path = os.path.join(directory, "annotations.json")
+    with open(path) as f:
+        coco = json.load(f)
+    by_image = {}
+    for a in coco["annotations"]:
+        by_image.setdefault(a["image_id"], []).append(a)
+    for im in sorted(coco["images"], key=lambda i: i["id"]):
+        name = os.path.join(directory, im["file_name"])
+        gray = cv2.imread(name, cv2.IMREAD_GRAYSCALE)
+        ids = cv2.imread(name.replace("images", "top_faces", 1), cv2.IMREAD_UNCHANGED)
+        if gray is None or ids is None:
+            raise FileNotFoundError(f"cannot read {name} or its top_faces/ image ({path})")
+        crops, boxes = [], []
+        for a in by_image.get(im["id"], []):
+            x, y, bw, bh = a["bbox"]
+            box = (x, y, x + bw, y + bh)
+            crops.append(ids[y:y + bh, x:x + bw] == a["cube_id"])
+            boxes.append(box)
+        yield gray, crops, boxes
+
+
 def to_input(gray, in_h, in_w):
     return cv2.resize(gray, (in_w, in_h), interpolation=cv2.INTER_LINEAR)
 
 
-def targets(masks, out_h, out_w):
-    """face, core and touch maps (uint8 0/1) on the output grid."""
+def area_weights(n_in, n_out):
+    """n_out x n_in matrix of the share of each input pixel in each output
+    cell: the INTER_AREA rule for shrinking, as one matrix product."""
+    scale = n_in / n_out
+    edges = np.arange(n_out + 1) * scale
+    lo, hi = edges[:-1, None], edges[1:, None]
+    px = np.arange(n_in)[None, :]
+    return (np.clip(np.minimum(hi, px + 1) - np.maximum(lo, px), 0, None) / scale).astype(np.float32)
+
+
+def shrink(crop, box, wy, wx):
+    """Cover fraction per output cell of a mask that is zero outside `box`
+    (x0, y0, x1, y1) and `crop` inside it, with the row and column weights
+    of `area_weights`."""
+    x0, y0, x1, y1 = box
+    return wy[:, y0:y1] @ crop.astype(np.float32) @ wx[:, x0:x1].T
+
+
+def targets(masks, out_h, out_w, boxes=None, image_size=None):
+    """face, core and touch maps (uint8 0/1) on the output grid. Each mask
+    is a whole image, or with `boxes` (x0, y0, x1, y1 per mask) the crop of
+    its box, which is much faster (then `image_size` = (h, w) is needed)."""
     face = np.zeros((out_h, out_w), np.uint8)
     core = np.zeros((out_h, out_w), np.uint8)
     near = np.zeros((out_h, out_w), np.uint8)  # how many faces lie within one cell
     ring = np.ones((3, 3), np.uint8)
-    for m in masks:
-        small = cv2.resize(m.astype(np.float32), (out_w, out_h), interpolation=cv2.INTER_AREA) > 0.5
+    if not masks:
+        return face, core, near
+    if boxes is None:
+        h, w = masks[0].shape
+        boxes = [(0, 0, w, h)] * len(masks)
+    h = max(b[3] for b in boxes) if image_size is None else image_size[0]
+    w = max(b[2] for b in boxes) if image_size is None else image_size[1]
+    wy, wx = area_weights(h, out_h), area_weights(w, out_w)
+    for m, box in zip(masks, boxes):
+        small = shrink(m, box, wy, wx) > 0.5
         if not small.any():
             continue
         small = small.astype(np.uint8)

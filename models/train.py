@@ -18,15 +18,15 @@ import data
 from export import INPUT_H, INPUT_W, export
 from net import PickNet
 
-CROP = 128  # square training crops (the net is fully convolutional)
+CROP = 128  # default square training crop (the net is fully convolutional)
 
 
 def load(directories):
     images, faces, cores, touches = [], [], [], []
     for directory in directories:
-        for _path, gray, anns in data.load_coco(directory):
+        for gray, crops, boxes in data.load_fast(directory):
             images.append(data.to_input(gray, INPUT_H, INPUT_W))
-            f, c, t = data.targets([m for m, _ in anns], INPUT_H // 2, INPUT_W // 2)
+            f, c, t = data.targets(crops, INPUT_H // 2, INPUT_W // 2, boxes, gray.shape)
             faces.append(f)
             cores.append(c)
             touches.append(t)
@@ -35,16 +35,16 @@ def load(directories):
     return np.stack(images), np.stack(faces), np.stack(cores), np.stack(touches)
 
 
-def batch(rng, images, faces, cores, touches, n):
+def batch(rng, images, faces, cores, touches, n, crop=CROP):
     """Random crops with scale, flips, 90-degree turns, lighting and noise.
     Targets: face, core, then the touch map the loss weights with."""
-    xs = np.empty((n, 1, CROP, CROP), np.float32)
-    ts = np.empty((n, 3, CROP // 2, CROP // 2), np.float32)
+    xs = np.empty((n, 1, crop, crop), np.float32)
+    ts = np.empty((n, 3, crop // 2, crop // 2), np.float32)
     for b in range(n):
         i = rng.integers(len(images))
         # Scale jitter of +-12 % stands for layer height and lens spread.
         s = math.exp(rng.uniform(-0.12, 0.12))
-        c = int(CROP / s) // 2 * 2
+        c = int(crop / s) // 2 * 2
         # Half the crops hold workpieces (the bin is mostly empty floor), half
         # fall anywhere, so that walls and corners are seen as background.
         fy, fx = np.nonzero(faces[i])
@@ -56,10 +56,10 @@ def batch(rng, images, faces, cores, touches, n):
             y, x = rng.integers(0, images.shape[1] - c + 1), rng.integers(0, images.shape[2] - c + 1)
         y = int(np.clip(y, 0, images.shape[1] - c)) // 2 * 2
         x = int(np.clip(x, 0, images.shape[2] - c)) // 2 * 2
-        img = cv2.resize(images[i, y:y + c, x:x + c], (CROP, CROP),
+        img = cv2.resize(images[i, y:y + c, x:x + c], (crop, crop),
                          interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
         tgt = np.stack([
-            cv2.resize(t[i, y // 2:(y + c) // 2, x // 2:(x + c) // 2], (CROP // 2, CROP // 2),
+            cv2.resize(t[i, y // 2:(y + c) // 2, x // 2:(x + c) // 2], (crop // 2, crop // 2),
                        interpolation=cv2.INTER_NEAREST) for t in (faces, cores, touches)])
         k = int(rng.integers(4))
         img, tgt = np.rot90(img, k), np.rot90(tgt, k, (1, 2))
@@ -67,7 +67,7 @@ def batch(rng, images, faces, cores, touches, n):
             img, tgt = img[:, ::-1], tgt[:, :, ::-1]
         # Lighting: gain, offset, gamma, a linear gradient, blur, noise.
         gamma = math.exp(rng.uniform(-0.3, 0.3))
-        ramp = np.linspace(-1, 1, CROP, dtype=np.float32)
+        ramp = np.linspace(-1, 1, crop, dtype=np.float32)
         img = (img ** gamma * rng.uniform(0.6, 1.4) + rng.uniform(-0.15, 0.15)
                + rng.uniform(-0.1, 0.1) * ramp[:, None] + rng.uniform(-0.1, 0.1) * ramp[None, :])
         if rng.random() < 0.3:
@@ -79,15 +79,27 @@ def batch(rng, images, faces, cores, touches, n):
     return torch.from_numpy(xs), torch.from_numpy(ts)
 
 
-def loss_fn(logits, targets, touch_weight):
+def loss_fn(logits, targets, touch_weight, hard_fraction=0.0):
     # Cells where two faces meet decide whether they merge: weight them up.
     target = targets[:, :2]
     weight = 1 + touch_weight * targets[:, 2:3]
-    bce = (F.binary_cross_entropy_with_logits(logits, target, reduction="none") * weight).mean()
+    cells = F.binary_cross_entropy_with_logits(logits, target, reduction="none") * weight
+    bce = cells.mean()
+    if hard_fraction > 0:
+        # The hardest cells again (shadows, gaps, slivers are few but decide
+        # precision and merges): mean over the top fraction of cell losses.
+        k = max(1, int(hard_fraction * cells.numel()))
+        bce = bce + torch.topk(cells.flatten(), k, sorted=False).values.mean()
     p = torch.sigmoid(logits)
     inter = (p * target).sum((0, 2, 3))
     dice = 1 - (2 * inter + 1) / (p.sum((0, 2, 3)) + target.sum((0, 2, 3)) + 1)
     return bce + dice.mean()
+
+
+def save(model, args):
+    if args.checkpoint:
+        torch.save(model.state_dict(), args.checkpoint)
+    export(model, args.out)
 
 
 def main():
@@ -98,8 +110,15 @@ def main():
     ap.add_argument("--init", help="start from this state_dict (a --checkpoint) instead of random")
     ap.add_argument("--touch-weight", type=float, default=0.0,
                     help="extra loss weight on cells where two faces meet")
+    ap.add_argument("--hard-fraction", type=float, default=0.0,
+                    help="add the mean loss of this fraction of the hardest cells (0: off)")
     ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--minutes", type=float, default=0,
+                    help="also stop (and end the schedule) after this much training time (0: no limit)")
     ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--crop", type=int, default=CROP, help="training crop side, input px (even)")
+    ap.add_argument("--save-every", type=int, default=0,
+                    help="also write --out and --checkpoint every this many steps (0: only at the end)")
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (1 is fastest on a busy machine)")
@@ -121,24 +140,36 @@ def main():
         model.load_state_dict(torch.load(args.init, map_location="cpu"))
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     warm = max(1, args.steps // 20)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: min(1.0, (k + 1) / warm) * 0.5 * (
-        1 + math.cos(math.pi * min(k, args.steps) / args.steps)))
     t0 = time.time()
+
+    def progress(step):
+        # Warm-up then cosine over the steps, or over the time budget if
+        # that runs out first (the log says how many steps were reached).
+        done = step / args.steps
+        if args.minutes:
+            done = max(done, (time.time() - t0) / (60 * args.minutes))
+        return min(done, 1.0)
+
     step, running = 0, 0.0
     for step in range(1, args.steps + 1):
-        x, t = batch(rng, images, faces, cores, touches, args.batch)
-        loss = loss_fn(model(x), t, args.touch_weight)
+        for group in opt.param_groups:
+            group["lr"] = args.lr * min(1.0, step / warm) * 0.5 * (1 + math.cos(math.pi * progress(step)))
+        x, t = batch(rng, images, faces, cores, touches, args.batch, args.crop)
+        loss = loss_fn(model(x), t, args.touch_weight, args.hard_fraction)
         opt.zero_grad()
         loss.backward()
         opt.step()
-        sched.step()
         running += loss.item()
         if step % 100 == 0:
-            print(f"step {step} loss {running / 100:.4f} {time.time() - t0:.0f} s", flush=True)
+            print(f"step {step} loss {running / 100:.4f} lr {opt.param_groups[0]['lr']:.2e} "
+                  f"{time.time() - t0:.0f} s", flush=True)
             running = 0.0
-    if args.checkpoint:
-        torch.save(model.state_dict(), args.checkpoint)
-    export(model, args.out)
+        if progress(step) >= 1.0:
+            break
+        if args.save_every and step % args.save_every == 0:
+            save(model, args)
+            model.train()
+    save(model, args)
     print(f"wrote {args.out} after {step} steps, {time.time() - t0:.0f} s")
 
 

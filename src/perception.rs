@@ -8,7 +8,10 @@
 //! share the left rectified image's pixels, so segmentation runs on the
 //! rectified left image.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Receiver, SyncSender};
+use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use calib::StereoRig;
@@ -41,6 +44,8 @@ pub enum PerceptionError {
     Segment(#[from] SegmentError),
     #[error("plan: {0}")]
     Plan(#[from] PlanError),
+    #[error("the segmentation thread has stopped")]
+    SegmentThread,
     #[error("frame is {got:?} px, the calibration is {expected:?} px")]
     FrameSize {
         got: [usize; 2],
@@ -48,19 +53,25 @@ pub enum PerceptionError {
     },
 }
 
-/// Wall time of each stage of the last frame.
+/// Wall time of each stage of the last frame. Segmentation runs on its own
+/// thread while the right image is rectified and matched, so the stages
+/// overlap and `total` is less than their sum.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct StageTimes {
+    /// Both images.
     pub rectify: Duration,
     pub stereo: Duration,
+    /// On the segmentation thread, from its start to its result.
     pub segment: Duration,
     /// Fusion, corners, angles, contacts and selection.
     pub plan: Duration,
+    /// Capture to plan: the whole of [`Perception::perceive`].
+    pub total: Duration,
 }
 
 impl StageTimes {
     pub fn total(&self) -> Duration {
-        self.rectify + self.stereo + self.segment + self.plan
+        self.total
     }
 }
 
@@ -80,14 +91,18 @@ impl PerceptionSettings {
         let floor = nalgebra::Point3::new(bin.centre_mm[0], bin.centre_mm[1], rig.stage_z_mm);
         let distance = (rig.cell_from_left.translation.vector - floor.coords).norm();
         let split_side_px = (rig.left.intrinsics.fx * 7.5 / distance) as f32;
-        let edge = config.workpiece.edge_mm as f32;
+        let workpiece = &config.workpiece;
+        let edges_mm: Vec<f32> = workpiece.edges_mm().map(|e| e as f32).collect();
+        // Deep enough for the smallest configured size.
+        let smallest = edges_mm.iter().copied().fold(f32::MAX, f32::min);
+        let largest = workpiece.edges_mm().fold(0.0, f64::max);
         let tool = match config.arm.end_effector {
             EndEffector::Gripper => Tool::Gripper(GripperParams {
                 jaw_width_mm: config.gripper.jaw_width_mm as f32,
                 jaw_depth_mm: config.gripper.jaw_depth_mm as f32,
                 jaw_height_mm: config.gripper.jaw_height_mm as f32,
                 opening_mm: config.gripper.opening_mm as f32,
-                grasp_depth_mm: edge / 2.0,
+                grasp_depth_mm: smallest / 2.0,
                 ..GripperParams::default()
             }),
             EndEffector::Suction => Tool::Suction(SuctionParams {
@@ -103,7 +118,7 @@ impl PerceptionSettings {
                 bin.centre_mm,
                 bin.size_mm,
                 0.0,
-                bin.wall_mm.max(3.0 * config.workpiece.edge_mm) + 2.0 * config.workpiece.edge_mm,
+                bin.wall_mm.max(3.0 * largest) + 2.0 * largest,
             ),
             stereo: StereoParams {
                 p1: config.stereo.p1,
@@ -125,6 +140,8 @@ impl PerceptionSettings {
                 },
                 tool,
                 bin_centre_mm: [bin.centre_mm[0] as f32, bin.centre_mm[1] as f32],
+                edges_mm,
+                edge_tolerance_mm: workpiece.edge_tolerance_mm as f32,
                 ..PlanParams::default()
             },
         }
@@ -139,15 +156,118 @@ impl PointMap for Reprojector {
     }
 }
 
+/// One frame for the segmentation thread: the rectified left image (shared
+/// with the stereo matcher, read only) and the instance buffers to fill.
+struct SegmentJob {
+    image: Arc<Vec<u8>>,
+    instances: Vec<Instance>,
+}
+
+/// The thread's answer: the buffers back, filled, and the time it took.
+struct SegmentDone {
+    instances: Vec<Instance>,
+    result: Result<Duration, SegmentError>,
+}
+
+/// The segmenter on a persistent thread of its own. Jobs and answers pass
+/// through one-slot channels, which allocate nothing per frame; the
+/// buffers travel with them and come back, so nothing is copied either.
+struct SegmentThread {
+    jobs: Option<SyncSender<SegmentJob>>,
+    done: Receiver<SegmentDone>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl SegmentThread {
+    /// Load the model on a new thread; its load error is returned here.
+    fn start(
+        model: &Path,
+        config: SegmentConfig,
+        width: u32,
+        height: u32,
+    ) -> Result<SegmentThread, PerceptionError> {
+        let (jobs, job_rx) = mpsc::sync_channel::<SegmentJob>(1);
+        let (done_tx, done) = mpsc::sync_channel::<SegmentDone>(1);
+        let (ready_tx, ready) = mpsc::sync_channel::<Result<(), SegmentError>>(1);
+        let model: PathBuf = model.to_owned();
+        let thread = std::thread::Builder::new()
+            .name("pickcell-segment".into())
+            .spawn(move || {
+                let mut segmenter = match Segmenter::load(&model, config, width, height) {
+                    Ok(s) => {
+                        let _ = ready_tx.send(Ok(()));
+                        s
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                for SegmentJob {
+                    image,
+                    mut instances,
+                } in job_rx
+                {
+                    let started = Instant::now();
+                    let result = segmenter.segment(&image).map(|found| {
+                        let found = found.instances;
+                        instances.truncate(found.len());
+                        for (kept, new) in instances.iter_mut().zip(found) {
+                            // Reuses the mask's buffer.
+                            kept.clone_from(new);
+                        }
+                        let kept = instances.len();
+                        instances.extend_from_slice(&found[kept..]);
+                        started.elapsed()
+                    });
+                    // Let go of the image before answering, so that the
+                    // caller holds the only handle again.
+                    drop(image);
+                    if done_tx.send(SegmentDone { instances, result }).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map_err(|_| PerceptionError::SegmentThread)?;
+        ready.recv().map_err(|_| PerceptionError::SegmentThread)??;
+        Ok(SegmentThread {
+            jobs: Some(jobs),
+            done,
+            thread: Some(thread),
+        })
+    }
+
+    fn submit(&self, job: SegmentJob) -> Result<(), PerceptionError> {
+        let jobs = self.jobs.as_ref().ok_or(PerceptionError::SegmentThread)?;
+        jobs.send(job).map_err(|_| PerceptionError::SegmentThread)
+    }
+
+    fn wait(&self) -> Result<SegmentDone, PerceptionError> {
+        self.done.recv().map_err(|_| PerceptionError::SegmentThread)
+    }
+}
+
+impl Drop for SegmentThread {
+    fn drop(&mut self) {
+        // Closing the job channel ends the thread's loop.
+        self.jobs = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
 pub struct Perception {
     width: usize,
     height: usize,
     maps: (RemapTable, RemapTable),
-    rect_left: Vec<u8>,
+    /// Shared with the segmentation thread during a frame; unique between
+    /// frames.
+    rect_left: Arc<Vec<u8>>,
     rect_right: Vec<u8>,
     matcher: StereoMatcher,
     disparity: Vec<u16>,
-    segmenter: Segmenter,
+    segmenter: SegmentThread,
     // The last frame's instances, copied out of the segmenter's pool into
     // buffers reused from frame to frame.
     instances: Vec<Instance>,
@@ -176,12 +296,12 @@ impl Perception {
         let (band, roi) = rect.fit_working_volume(rig, volume, VOLUME_MARGIN_PX)?;
         let (width, height) = (rig.left.width as usize, rig.left.height as usize);
         let matcher = StereoMatcher::new(width, height, band, roi, stereo)?;
-        let segmenter = Segmenter::load(model, segment, rig.left.width, rig.left.height)?;
+        let segmenter = SegmentThread::start(model, segment, rig.left.width, rig.left.height)?;
         Ok(Perception {
             width,
             height,
             maps: rect.maps(rig),
-            rect_left: vec![0; width * height],
+            rect_left: Arc::new(vec![0; width * height]),
             rect_right: vec![0; width * height],
             matcher,
             disparity: vec![0; width * height],
@@ -204,27 +324,30 @@ impl Perception {
             });
         }
         let t0 = Instant::now();
-        self.maps.0.apply(left, &mut self.rect_left);
-        self.maps.1.apply(right, &mut self.rect_right);
+        // The segmentation thread gave its handle back with its last answer.
+        let rect_left = Arc::get_mut(&mut self.rect_left).ok_or(PerceptionError::SegmentThread)?;
+        self.maps.0.apply(left, rect_left);
         let t1 = Instant::now();
-        self.matcher
-            .compute(&self.rect_left, &self.rect_right, &mut self.disparity)?;
+        // Segmentation needs only the left image: it runs while the right
+        // one is rectified and the pair matched.
+        self.segmenter.submit(SegmentJob {
+            image: Arc::clone(&self.rect_left),
+            instances: std::mem::take(&mut self.instances),
+        })?;
         let t2 = Instant::now();
-        let segmentation = self.segmenter.segment(&self.rect_left)?;
-        let found = segmentation.instances;
-        self.instances.truncate(found.len());
-        for (kept, new) in self.instances.iter_mut().zip(found) {
-            // Field by field: a derived clone_from would reallocate the mask.
-            kept.id = new.id;
-            kept.class = new.class;
-            kept.score = new.score;
-            kept.bbox = new.bbox;
-            kept.mask
-                .refill(new.mask.bbox(), |x, y| new.mask.contains(x, y));
-        }
-        self.instances
-            .extend_from_slice(&found[self.instances.len()..]);
+        self.maps.1.apply(right, &mut self.rect_right);
         let t3 = Instant::now();
+        let stereo = self
+            .matcher
+            .compute(&self.rect_left, &self.rect_right, &mut self.disparity);
+        let t4 = Instant::now();
+        // Always collect the answer, even after a stereo error, so that the
+        // buffers are back for the next frame.
+        let done = self.segmenter.wait()?;
+        self.instances = done.instances;
+        stereo?;
+        let segment = done.result?;
+        let t5 = Instant::now();
         let image =
             GrayView::new(self.width, self.height, &self.rect_left).expect("sized at start-up");
         let disparity = DisparityView::new(self.width, self.height, &self.disparity)
@@ -236,12 +359,13 @@ impl Perception {
             &self.instances,
             &mut self.plan,
         )?;
-        let t4 = Instant::now();
+        let t6 = Instant::now();
         self.times = StageTimes {
-            rectify: t1 - t0,
-            stereo: t2 - t1,
-            segment: t3 - t2,
-            plan: t4 - t3,
+            rectify: (t1 - t0) + (t3 - t2),
+            stereo: t4 - t3,
+            segment,
+            plan: t6 - t5,
+            total: t6 - t0,
         };
         Ok(&self.plan)
     }

@@ -15,6 +15,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use calib::StereoRig;
 use nalgebra::Point3;
@@ -63,9 +64,13 @@ static GLOBAL: Counting = Counting;
 const WARM_UP_FRAMES: usize = 3;
 const COUNTED_FRAMES: usize = 3;
 
+/// The counter is process-wide: the tests of this file run one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
 #[test]
 #[ignore = "fails today: the stereo matcher spawns its scoped worker threads every frame (6 allocations); passes once it keeps a persistent pool"]
 fn a_steady_state_perception_cycle_allocates_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let world = twin::scene::load(&root.join("config/scenes/ref-10mm.toml")).unwrap();
     let [x, y] = world.bin.centre_mm;
@@ -120,6 +125,71 @@ fn a_steady_state_perception_cycle_allocates_nothing() {
         chain, network,
         "allocations per frame: chain vs. segmenter alone"
     );
+}
+
+/// Not a check but the record of what tract allocates, op by op: one
+/// warm run of models/segment.onnx through tract's own plan, with every
+/// node's evaluation counted apart from the plan's bookkeeping.
+#[test]
+#[ignore = "diagnostic: cargo test --workspace --test perception_alloc -- --ignored --nocapture tract_allocations_by_op"]
+fn tract_allocations_by_op() {
+    use std::collections::BTreeMap;
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::plan::eval;
+
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/segment.onnx");
+    let plan = tract_onnx::onnx()
+        .model_for_path(&model)
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .unwrap();
+    let shape = plan
+        .model()
+        .input_fact(0)
+        .unwrap()
+        .shape
+        .as_concrete()
+        .unwrap()
+        .to_vec();
+    let input = Arc::new(Tensor::zero::<f32>(&shape).unwrap());
+    let mut state = plan.spawn().unwrap();
+    for _ in 0..WARM_UP_FRAMES {
+        state.run(tvec![TValue::from_const(input.clone())]).unwrap();
+    }
+    // (nodes, allocations) per op name; recorded with counting off.
+    let mut by_op: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    let mut whole = 0;
+    counted(&mut whole, || {
+        state
+            .run_plan_with_eval(
+                tvec![TValue::from_const(input.clone())],
+                |ctx, op_state, node, inputs| {
+                    let before = ALLOCATIONS.load(Ordering::SeqCst);
+                    let outputs = eval(ctx, op_state, node, inputs);
+                    let made = ALLOCATIONS.load(Ordering::SeqCst) - before;
+                    COUNTING.store(false, Ordering::SeqCst);
+                    let entry = by_op.entry(node.op().name().to_string()).or_default();
+                    entry.0 += 1;
+                    entry.1 += made;
+                    ALLOCATIONS.store(before + made, Ordering::SeqCst);
+                    COUNTING.store(true, Ordering::SeqCst);
+                    outputs
+                },
+            )
+            .unwrap()
+    });
+    let in_ops: usize = by_op.values().map(|(_, a)| a).sum();
+    let nodes: usize = by_op.values().map(|(n, _)| n).sum();
+    println!(
+        "tract run of {}: {whole} allocations, {in_ops} in {nodes} op evaluations, {} in the plan",
+        model.display(),
+        whole - in_ops
+    );
+    println!("{:<24} {:>5} {:>11}", "op", "nodes", "allocations");
+    for (op, (n, a)) in &by_op {
+        println!("{op:<24} {n:>5} {a:>11}");
+    }
 }
 
 /// Run `f`, storing in `count` how many allocations it made.

@@ -181,25 +181,53 @@ pub struct Port {
 
 impl Port {
     pub fn open(path: &Path) -> Port {
+        Port::try_open(path).unwrap_or_else(|e| panic!("open {}: {e}", path.display()))
+    }
+
+    /// Opens and sets raw mode; the error of the open (EBUSY on a port in
+    /// exclusive mode) or of the termios calls.
+    pub fn try_open(path: &Path) -> std::io::Result<Port> {
         let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .custom_flags(rustix::fs::OFlags::NOCTTY.bits() as i32)
-            .open(path)
-            .unwrap_or_else(|e| panic!("open {}: {e}", path.display()));
-        let mut termios = rustix::termios::tcgetattr(file.as_fd()).expect("tcgetattr");
+            .open(path)?;
+        let mut termios = rustix::termios::tcgetattr(file.as_fd())?;
         termios.make_raw();
         rustix::termios::tcsetattr(
             file.as_fd(),
             rustix::termios::OptionalActions::Now,
             &termios,
-        )
-        .expect("tcsetattr");
-        Port {
+        )?;
+        Ok(Port {
             file,
             decoder: Decoder::new(),
             frames: Default::default(),
+        })
+    }
+
+    /// Puts the tty in exclusive mode (TIOCEXCL), as serialport's
+    /// `exclusive(true)` does at open: further opens fail with EBUSY,
+    /// except for root (CAP_SYS_ADMIN).
+    pub fn set_exclusive(&self) {
+        rustix::termios::ioctl_tiocexcl(&self.file).expect("TIOCEXCL");
+    }
+
+    /// Whether the tty is in exclusive mode (TIOCGEXCL): what tells a stale
+    /// exclusivity even to root, whose opens it does not refuse.
+    pub fn is_exclusive(&self) -> bool {
+        const TIOCGEXCL: rustix::ioctl::Opcode =
+            rustix::ioctl::opcode::read::<std::ffi::c_int>(b'T', 0x40);
+        // SAFETY: TIOCGEXCL is _IOR('T', 0x40, int): the kernel writes one
+        // int, which is what the getter holds.
+        let exclusive = unsafe {
+            rustix::ioctl::ioctl(
+                &self.file,
+                rustix::ioctl::Getter::<TIOCGEXCL, std::ffi::c_int>::new(),
+            )
         }
+        .expect("TIOCGEXCL");
+        exclusive != 0
     }
 
     pub fn write(&mut self, bytes: &[u8]) {

@@ -34,7 +34,6 @@ repo=$(cd "$here/../.." && pwd)
 hil=/run/pickcell-hil
 # The twin's pty, where both units and their "+" commands see it.
 arm=$hil/arm/dobot
-python=$(command -v "${PYTHON:-python3}")
 
 # The controller's configuration for the twin's cell: the reference scene's
 # bin (the defaults), the twin's tray (centre 200,-120; the place height 30 mm
@@ -103,15 +102,13 @@ inside() {
     printf '[Unit]\nDescription=pickcell HIL test\n' > $hil/units/pickcell-hil.target
     mkdir -p $hil/units/pickcell.service.d $hil/units/pickcell-camera.service.d
     # ExecStart= and every hardening setting are the shipped unit's; added
-    # are the twin's pty, the output file and one pre-start step. serialport opens the arm
-    # with TIOCEXCL and clears it on close; a kill -9 leaves it set, and on
-    # a pty (unlike a USB adapter, whose tty the kernel frees at the last
-    # close) the next open then fails with EBUSY. The pre-start command
-    # (as root, "+") clears it, as unplugging the adapter would.
+    # are the twin's pty and the output file. serialport opens the arm with
+    # TIOCEXCL and a kill -9 (check 2) never clears it: the twin clears it
+    # when the killed process's last close reaches it, as the kernel does
+    # at the last close of a USB adapter (twin/src/serve.rs, `Clients`).
     cat > $hil/units/pickcell.service.d/hil.conf <<EOF
 [Service]
 DeviceAllow=char-pts rw
-ExecStartPre=+$python -c "import fcntl, os, termios; fcntl.ioctl(os.open('$arm', os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK), termios.TIOCNXCL)"
 StandardOutput=append:$hil/pickcell.log
 StandardError=inherit
 EOF

@@ -430,10 +430,15 @@ impl Core {
     fn send(&mut self, now: Instant, job: Job, attempt: u32) {
         match job.request.encode() {
             Ok(frame) => {
+                let wait = if job.request.command.is_write() {
+                    self.timeouts.write_reply
+                } else {
+                    self.timeouts.reply
+                };
                 self.transmit = Some(frame);
                 self.in_flight = Some(InFlight {
                     job,
-                    deadline: now + self.timeouts.reply,
+                    deadline: now + wait,
                     attempt,
                 });
             }

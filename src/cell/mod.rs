@@ -157,6 +157,12 @@ impl Cell {
         &self.skipped
     }
 
+    /// A pause was asked for during a pick or a homing; it takes effect at
+    /// the next safe point.
+    pub fn pause_pending(&self) -> bool {
+        self.pause_pending
+    }
+
     /// The end effector the cell believes is holding a workpiece.
     pub fn holding(&self) -> Option<ToolKind> {
         self.held

@@ -11,11 +11,12 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use calib::StereoRig;
 use twin::render::output::render_pair;
-use twin::render::{RenderConfig, Renderer};
+use twin::render::{Eye, RenderConfig, Renderer};
 use twin::world::World;
 
 use crate::config::Config;
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
+use crate::plan::select::Choice;
 use crate::plan::{overlay, table, Plan, Planner};
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
@@ -183,15 +184,40 @@ pub struct TruthFace {
     pub centre_mm: [f32; 3],
     pub layer: u32,
     pub yaw_deg: f32,
+    /// Share of the top face that the left camera sees: its visible
+    /// top-face pixels over the area of the whole face's projection.
+    pub visible_fraction: f32,
+}
+
+/// A located face of a plan (or of the stereo-alone baseline).
+#[derive(Debug, Clone, Copy)]
+pub struct Found {
+    /// Index of the plan row; `None` for the stereo-alone baseline.
+    pub row: Option<usize>,
+    pub centre_mm: [f32; 3],
+    pub layer: u32,
+    pub angle_deg: Option<f32>,
 }
 
 /// One detection matched to a truth face.
 #[derive(Debug, Clone, Copy)]
 pub struct Match {
     pub truth: TruthFace,
+    pub row: Option<usize>,
     pub centre_mm: [f32; 3],
     pub layer: u32,
     pub angle_deg: Option<f32>,
+}
+
+impl Match {
+    pub fn xy_error_mm(&self) -> f32 {
+        (self.centre_mm[0] - self.truth.centre_mm[0]).hypot(self.centre_mm[1] - self.truth.centre_mm[1])
+    }
+
+    pub fn angle_error_deg(&self) -> Option<f32> {
+        self.angle_deg
+            .map(|a| crate::vision::angle::error_mod90(a, self.truth.yaw_deg))
+    }
 }
 
 /// Detections against the visible truth of one scene.
@@ -200,16 +226,27 @@ pub struct SceneScore {
     pub visible: usize,
     pub detections: usize,
     pub matches: Vec<Match>,
+    /// The plan row chosen for picking, if the plan chose one.
+    pub picked_row: Option<usize>,
+}
+
+impl SceneScore {
+    /// The truth face the chosen pick matched; `None` without a pick or
+    /// when the pick matched no cube.
+    pub fn pick(&self) -> Option<&Match> {
+        let row = self.picked_row?;
+        self.matches.iter().find(|m| m.row == Some(row))
+    }
 }
 
 /// Greedy nearest matching in 3-D: closest pairs first, each side once,
 /// only within half the cube's edge.
-fn match_faces(truth: &[TruthFace], found: &[([f32; 3], u32, Option<f32>)]) -> SceneScore {
+fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) -> SceneScore {
     let mut pairs = Vec::new();
     for (i, t) in truth.iter().enumerate() {
         for (j, f) in found.iter().enumerate() {
             let d = (0..3)
-                .map(|k| (t.centre_mm[k] - f.0[k]).powi(2))
+                .map(|k| (t.centre_mm[k] - f.centre_mm[k]).powi(2))
                 .sum::<f32>()
                 .sqrt();
             if d <= t.edge_mm / 2.0 {
@@ -224,12 +261,13 @@ fn match_faces(truth: &[TruthFace], found: &[([f32; 3], u32, Option<f32>)]) -> S
         if !t_used[i] && !f_used[j] {
             t_used[i] = true;
             f_used[j] = true;
-            let (centre_mm, layer, angle_deg) = found[j];
+            let f = found[j];
             matches.push(Match {
                 truth: truth[i],
-                centre_mm,
-                layer,
-                angle_deg,
+                row: f.row,
+                centre_mm: f.centre_mm,
+                layer: f.layer,
+                angle_deg: f.angle_deg,
             });
         }
     }
@@ -237,22 +275,33 @@ fn match_faces(truth: &[TruthFace], found: &[([f32; 3], u32, Option<f32>)]) -> S
         visible: truth.len(),
         detections: found.len(),
         matches,
+        picked_row,
     }
 }
 
-/// The plan's fused rows as (centre, layer, angle).
-fn plan_faces(plan: &Plan) -> Vec<([f32; 3], u32, Option<f32>)> {
+/// The plan's fused rows.
+fn plan_faces(plan: &Plan) -> Vec<Found> {
     plan.rows
         .iter()
-        .filter_map(|r| {
+        .enumerate()
+        .filter_map(|(i, r)| {
             let f = r.face()?;
-            Some((
-                [f.centre_mm[0], f.centre_mm[1], f.z_mm],
-                r.layer?,
-                r.angle_deg,
-            ))
+            Some(Found {
+                row: Some(i),
+                centre_mm: [f.centre_mm[0], f.centre_mm[1], f.z_mm],
+                layer: r.layer?,
+                angle_deg: r.angle_deg,
+            })
         })
         .collect()
+}
+
+/// Index of the plan's chosen row.
+fn picked_row(plan: &Plan) -> Option<usize> {
+    match plan.choice {
+        Choice::Pick(p) => Some(p.row),
+        Choice::None(_) => None,
+    }
 }
 
 /// Stereo alone: 4-connected regions of valid points above the floor whose
@@ -265,7 +314,7 @@ fn stereo_faces(
     map: &Reprojector,
     edge_mm: f32,
     min_pixels: usize,
-) -> Vec<([f32; 3], u32, Option<f32>)> {
+) -> Vec<Found> {
     const STEP_MM: f64 = 1.0;
     let floor_mm = f64::from(edge_mm) / 2.0;
     let points: Vec<Option<[f64; 3]>> = disparity
@@ -322,7 +371,12 @@ fn stereo_faces(
         let mut zs: Vec<f64> = region.iter().map(|p| p[2]).collect();
         zs.sort_by(f64::total_cmp);
         let z = zs[zs.len() / 2] as f32;
-        faces.push(([x as f32, y as f32, z], layer_of(z, edge_mm), None));
+        faces.push(Found {
+            row: None,
+            centre_mm: [x as f32, y as f32, z],
+            layer: layer_of(z, edge_mm),
+            angle_deg: None,
+        });
     }
     faces
 }
@@ -331,6 +385,8 @@ fn stereo_faces(
 pub struct SceneResult {
     pub chain: SceneScore,
     pub capture_to_plan: Duration,
+    /// The chain's own stage times of that frame.
+    pub stages: StageTimes,
     /// Stereo alone, mean, mode, plane.
     pub ablation: [SceneScore; 4],
 }
@@ -348,6 +404,9 @@ pub struct Evaluator {
     perception: Perception,
     planners: [Planner; 3],
     min_pixels: usize,
+    /// The configured workpiece edge (the stereo-alone baseline's layer
+    /// height).
+    edge_mm: f32,
 }
 
 impl Evaluator {
@@ -372,11 +431,17 @@ impl Evaluator {
             perception,
             planners,
             min_pixels,
+            edge_mm: config.workpiece.edge_mm as f32,
         })
     }
 
     pub fn rig(&self) -> &StereoRig {
         self.renderer.rig()
+    }
+
+    /// The whole chain's plan of the last scene run.
+    pub fn plan(&self) -> &Plan {
+        self.perception.plan()
     }
 
     pub fn run(&mut self, world: &World, noise_seed: u64) -> anyhow::Result<SceneResult> {
@@ -392,36 +457,41 @@ impl Evaluator {
             .file
             .cubes
             .iter()
-            .filter(|c| c.place == "bin")
-            .filter(|c| top_pixels.get(&(c.id as u16)).copied().unwrap_or(0) >= self.min_pixels)
-            .map(|c| TruthFace {
-                id: c.id,
-                edge_mm: c.edge_mm as f32,
-                centre_mm: c.top_face_centre_mm.map(|v| v as f32),
-                layer: c.layer,
-                yaw_deg: c.yaw_deg as f32,
+            .zip(&world.cubes)
+            .filter(|(c, _)| c.place == "bin")
+            .filter_map(|(c, cube)| {
+                let pixels = top_pixels.get(&(c.id as u16)).copied().unwrap_or(0);
+                (pixels >= self.min_pixels).then(|| TruthFace {
+                    id: c.id,
+                    edge_mm: c.edge_mm as f32,
+                    centre_mm: c.top_face_centre_mm.map(|v| v as f32),
+                    layer: c.layer,
+                    yaw_deg: c.yaw_deg as f32,
+                    visible_fraction: top_face_area_px(&self.renderer, world, cube)
+                        .map_or(0.0, |area| (pixels as f64 / area).min(1.0) as f32),
+                })
             })
             .collect();
         let started = Instant::now();
         let plan = self.perception.perceive(&pair.left, &pair.right)?;
         let capture_to_plan = started.elapsed();
-        let chain = match_faces(&truth, &plan_faces(plan));
+        let chain = match_faces(&truth, &plan_faces(plan), picked_row(plan));
         let (w, h) = self.perception.size();
         let image =
             GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
         let disparity =
             DisparityView::new(w, h, self.perception.disparity()).expect("sized at start-up");
         let mut scores = Vec::with_capacity(4);
-        let edge = truth.first().map_or(10.0, |t| t.edge_mm);
         scores.push(match_faces(
             &truth,
             &stereo_faces(
                 self.perception.disparity(),
                 w,
                 self.perception.point_map(),
-                edge,
+                self.edge_mm,
                 self.min_pixels,
             ),
+            None,
         ));
         let mut plan = Plan::default();
         for planner in &mut self.planners {
@@ -432,16 +502,52 @@ impl Evaluator {
                 self.perception.instances(),
                 &mut plan,
             )?;
-            scores.push(match_faces(&truth, &plan_faces(&plan)));
+            scores.push(match_faces(&truth, &plan_faces(&plan), picked_row(&plan)));
         }
         let ablation: [SceneScore; 4] = scores.try_into().expect("four variants");
         Ok(SceneResult {
             chain,
             capture_to_plan,
+            stages: self.perception.times(),
             ablation,
         })
     }
 }
+
+/// Area in the left image (px) of the whole top face of `cube`, hidden
+/// parts included: its four corners projected, the shoelace formula.
+fn top_face_area_px(renderer: &Renderer, world: &World, cube: &twin::world::Cube) -> Option<f64> {
+    let r = cube.pose.rotation;
+    let up = (0..3)
+        .max_by(|&a, &b| {
+            let za = (r * nalgebra::Vector3::ith(a, 1.0)).z.abs();
+            let zb = (r * nalgebra::Vector3::ith(b, 1.0)).z.abs();
+            za.total_cmp(&zb)
+        })
+        .unwrap_or(2);
+    let (j, k) = ((up + 1) % 3, (up + 2) % 3);
+    let half_j = r * nalgebra::Vector3::ith(j, cube.size_mm[j] / 2.0);
+    let half_k = r * nalgebra::Vector3::ith(k, cube.size_mm[k] / 2.0);
+    let (_, centre) = cube.top_face();
+    let mut corners = [nalgebra::Point2::origin(); 4];
+    for (c, (sj, sk)) in corners
+        .iter_mut()
+        .zip([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)])
+    {
+        *c = renderer.project(Eye::Left, world, &(centre + half_j * sj + half_k * sk))?;
+    }
+    let twice: f64 = (0..4)
+        .map(|i| {
+            let (a, b) = (corners[i], corners[(i + 1) % 4]);
+            a.x * b.y - b.x * a.y
+        })
+        .sum();
+    Some(twice.abs() / 2.0)
+}
+
+/// A face this much visible (top-face share, see [`TruthFace`]) counts as
+/// fully visible in the error tables.
+pub const FULLY_VISIBLE: f32 = 0.9;
 
 /// Figures over a set of scenes.
 #[derive(Debug, Default)]
@@ -454,10 +560,52 @@ pub struct Summary {
     pub el_over_al_sum: f64,
     pub max_z: f32,
     pub sum_z: f64,
-    pub max_xy: f32,
-    pub sum_xy: f64,
-    pub max_angle: f32,
+    /// xy error of every matched face, mm.
+    pub xy: Vec<f32>,
+    /// xy error of the matched faces at least [`FULLY_VISIBLE`] visible.
+    pub xy_visible: Vec<f32>,
+    /// Angle error (mod 90) of every matched face with an angle, degrees.
+    pub angle: Vec<f32>,
+    pub angle_visible: Vec<f32>,
+    /// Plans that chose a pick.
+    pub picks: usize,
+    /// Chosen picks that matched no visible cube.
+    pub picks_unmatched: usize,
+    /// Chosen picks whose layer was wrong.
+    pub picks_wrong_layer: usize,
+    /// xy and angle error of the chosen picks that matched a cube.
+    pub xy_pick: Vec<f32>,
+    pub angle_pick: Vec<f32>,
     pub times: Vec<Duration>,
+    pub stages: Vec<StageTimes>,
+}
+
+/// n, mean, median, 95th percentile and maximum of `v`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Spread {
+    pub n: usize,
+    pub mean: f32,
+    pub p50: f32,
+    pub p95: f32,
+    pub max: f32,
+}
+
+impl Spread {
+    pub fn of(v: &[f32]) -> Spread {
+        if v.is_empty() {
+            return Spread::default();
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f32::total_cmp);
+        let at = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+        Spread {
+            n: s.len(),
+            mean: (s.iter().map(|&x| f64::from(x)).sum::<f64>() / s.len() as f64) as f32,
+            p50: at(0.5),
+            p95: at(0.95),
+            max: s[s.len() - 1],
+        }
+    }
 }
 
 impl Summary {
@@ -470,16 +618,29 @@ impl Summary {
             self.layer_exact += usize::from(m.layer == m.truth.layer);
             self.el_over_al_sum += f64::from(m.layer) / f64::from(m.truth.layer.max(1));
             let dz = (m.centre_mm[2] - m.truth.centre_mm[2]).abs();
-            let dxy = (m.centre_mm[0] - m.truth.centre_mm[0])
-                .hypot(m.centre_mm[1] - m.truth.centre_mm[1]);
             self.max_z = self.max_z.max(dz);
             self.sum_z += f64::from(dz);
-            self.max_xy = self.max_xy.max(dxy);
-            self.sum_xy += f64::from(dxy);
-            if let Some(a) = m.angle_deg {
-                self.max_angle = self
-                    .max_angle
-                    .max(crate::vision::angle::error_mod90(a, m.truth.yaw_deg));
+            let full = m.truth.visible_fraction >= FULLY_VISIBLE;
+            self.xy.push(m.xy_error_mm());
+            if full {
+                self.xy_visible.push(m.xy_error_mm());
+            }
+            if let Some(a) = m.angle_error_deg() {
+                self.angle.push(a);
+                if full {
+                    self.angle_visible.push(a);
+                }
+            }
+        }
+        if s.picked_row.is_some() {
+            self.picks += 1;
+            match s.pick() {
+                None => self.picks_unmatched += 1,
+                Some(m) => {
+                    self.picks_wrong_layer += usize::from(m.layer != m.truth.layer);
+                    self.xy_pick.push(m.xy_error_mm());
+                    self.angle_pick.extend(m.angle_error_deg());
+                }
             }
         }
     }
@@ -504,8 +665,16 @@ impl Summary {
         self.sum_z / self.matched.max(1) as f64
     }
 
-    pub fn mean_xy(&self) -> f64 {
-        self.sum_xy / self.matched.max(1) as f64
+    pub fn max_xy(&self) -> f32 {
+        Spread::of(&self.xy).max
+    }
+
+    pub fn mean_xy(&self) -> f32 {
+        Spread::of(&self.xy).mean
+    }
+
+    pub fn max_angle(&self) -> f32 {
+        Spread::of(&self.angle).max
     }
 
     fn el_al(&self) -> f64 {
@@ -530,13 +699,45 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         chain.el_al(),
         chain.max_z,
         chain.mean_z(),
-        chain.max_xy,
+        chain.max_xy(),
         chain.mean_xy(),
-        chain.max_angle,
+        chain.max_angle(),
         chain.recall_percent(),
         chain.precision_percent(),
         ms(median),
         ms(max)
+    );
+    println!();
+    println!("| faces | n | xy mean mm | xy p50 | xy p95 | xy max | angle n | angle mean deg | angle p50 | angle p95 | angle max |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let visible = format!("visible >= {FULLY_VISIBLE}");
+    for (what, xy, angle) in [
+        ("all matched", &chain.xy, &chain.angle),
+        (visible.as_str(), &chain.xy_visible, &chain.angle_visible),
+        ("chosen picks", &chain.xy_pick, &chain.angle_pick),
+    ] {
+        let (x, a) = (Spread::of(xy), Spread::of(angle));
+        println!(
+            "| {what} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            x.n, x.mean, x.p50, x.p95, x.max, a.n, a.mean, a.p50, a.p95, a.max
+        );
+    }
+    println!();
+    println!(
+        "picks: {} of {} plans chose one; {} matched no visible cube, {} had the wrong layer",
+        chain.picks, chain.scenes, chain.picks_unmatched, chain.picks_wrong_layer
+    );
+    let stage = |f: fn(&StageTimes) -> Duration| {
+        let mut v: Vec<f32> = chain.stages.iter().map(|t| ms(f(t)) as f32).collect();
+        v.sort_by(f32::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or_default()
+    };
+    println!(
+        "stage medians: rectify {:.1} ms, stereo {:.1} ms, segment {:.1} ms (concurrent with stereo), plan {:.1} ms",
+        stage(|t| t.rectify),
+        stage(|t| t.stereo),
+        stage(|t| t.segment),
+        stage(|t| t.plan)
     );
     println!();
     println!("| ablation | layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | max dxy mm | recall % | precision % |");
@@ -548,12 +749,31 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
             s.el_al(),
             s.max_z,
             s.mean_z(),
-            s.max_xy,
+            s.max_xy(),
             s.recall_percent(),
             s.precision_percent()
         );
     }
     println!();
+}
+
+/// `base` set up for the workpieces of `world`, as the cell running that
+/// bin would be configured: its distinct nominal edges (to 0.5 mm), the
+/// largest as `workpiece.edge_mm` and the others as `other_edges_mm`.
+pub fn configured_for(base: &Config, world: &World) -> Config {
+    let mut edges: Vec<f64> = world
+        .cubes
+        .iter()
+        .map(|c| (c.edge_mm() * 2.0).round() / 2.0)
+        .collect();
+    edges.sort_by(|a, b| b.total_cmp(a));
+    edges.dedup();
+    let mut config = base.clone();
+    if let Some((&first, rest)) = edges.split_first() {
+        config.workpiece.edge_mm = first;
+        config.workpiece.other_edges_mm = rest.to_vec();
+    }
+    config
 }
 
 /// The reference rig for `world`, as `pickcell twin render` uses it.
@@ -596,30 +816,40 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if sets.is_empty() {
         anyhow::bail!("nothing to measure: give --scenes DIR and/or --random N");
     }
-    let mut evaluator: Option<([u64; 3], Evaluator)> = None;
+    // One evaluator per rig and workpiece configuration, kept for the
+    // scenes that share them.
+    let mut evaluators: Vec<(([u64; 3], Vec<u64>), Evaluator)> = Vec::new();
     for (name, worlds) in &sets {
         let mut chain = Summary::default();
         let mut ablation: [Summary; 4] = Default::default();
         for (i, (scene, world)) in worlds.iter().enumerate() {
-            let key = rig_key(world);
-            if evaluator.as_ref().is_none_or(|(k, _)| *k != key) {
-                let rig = super::twin_render::rig_for(world, None)?;
-                evaluator = Some((key, Evaluator::new(&config, &model, rig)?));
-            }
-            let (_, eval) = evaluator.as_mut().expect("set above");
+            let cell = configured_for(&config, world);
+            let edges = cell.workpiece.edges_mm().map(f64::to_bits).collect();
+            let key = (rig_key(world), edges);
+            let at = match evaluators.iter().position(|(k, _)| *k == key) {
+                Some(at) => at,
+                None => {
+                    let rig = super::twin_render::rig_for(world, None)?;
+                    evaluators.push((key, Evaluator::new(&cell, &model, rig)?));
+                    evaluators.len() - 1
+                }
+            };
+            let eval = &mut evaluators[at].1;
             let result = eval
                 .run(world, i as u64)
                 .with_context(|| format!("scene {scene}"))?;
             if args.verbose {
                 for m in &result.chain.matches {
                     let t = &m.truth;
-                    let dxy =
-                        (m.centre_mm[0] - t.centre_mm[0]).hypot(m.centre_mm[1] - t.centre_mm[1]);
-                    if m.layer != t.layer || dxy > 0.5 {
+                    let dxy = m.xy_error_mm();
+                    let da = m.angle_error_deg();
+                    if m.layer != t.layer || dxy > 0.5 || da.is_some_and(|a| a > 3.0) {
                         println!(
-                            "  cube {} (edge {:.0}, layer {}, top {:.1},{:.1},{:.1}): found layer {} at {:.1},{:.1},{:.1}",
+                            "  cube {} (edge {:.0}, layer {}, top {:.1},{:.1},{:.1}, yaw {:.1}, visible {:.2}): row {:?} layer {} at {:.1},{:.1},{:.1}, angle {:?}, dxy {dxy:.2}{}",
                             t.id, t.edge_mm, t.layer, t.centre_mm[0], t.centre_mm[1], t.centre_mm[2],
-                            m.layer, m.centre_mm[0], m.centre_mm[1], m.centre_mm[2]
+                            t.yaw_deg, t.visible_fraction, m.row,
+                            m.layer, m.centre_mm[0], m.centre_mm[1], m.centre_mm[2], m.angle_deg,
+                            if m.row.is_some() && m.row == result.chain.picked_row { " PICKED" } else { "" }
                         );
                     }
                 }
@@ -631,13 +861,14 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     one.visible,
                     one.layer_exact_percent(),
                     one.max_z,
-                    one.max_xy,
-                    one.max_angle,
+                    one.max_xy(),
+                    one.max_angle(),
                     ms(result.capture_to_plan)
                 );
             }
             chain.add(&result.chain);
             chain.times.push(result.capture_to_plan);
+            chain.stages.push(result.stages);
             for (s, score) in ablation.iter_mut().zip(&result.ablation) {
                 s.add(score);
             }

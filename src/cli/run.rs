@@ -22,10 +22,17 @@ pub struct Args {
     /// Print each plan table and a progress line on stdout.
     #[arg(long)]
     print_plans: bool,
+    /// Serve the maintenance console on this TTY (instead of the
+    /// configuration's `console.tty`).
+    #[arg(long, value_name = "TTY")]
+    console: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let config = Config::load(&args.config)?;
+    let mut config = Config::load(&args.config)?;
+    if let Some(tty) = args.console {
+        config.console.tty = Some(tty);
+    }
     let rig = calib::StereoRig::load(&config.calibration.file)?;
     let model = config.segment.model.clone();
     let stop = StopRequest::install().context("installing the signal handlers")?;

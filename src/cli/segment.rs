@@ -423,6 +423,14 @@ struct TruthFace {
 /// than this are mostly hidden slivers, reported apart.
 const LARGE_FACE_PX: u32 = 1000;
 
+/// A top face showing less than this share of the largest face of its
+/// size in the same image (the dataset does not record how much of a face
+/// is hidden; the largest one is nearly always whole) is mostly hidden:
+/// recall is also reported without such faces. A quarter is the share
+/// below which `models/defect_scenes.py` leaves a cube out as no pick
+/// candidate.
+const VISIBLE_SHARE: f64 = 0.25;
+
 #[derive(Default)]
 struct Report {
     criterion: &'static str,
@@ -433,6 +441,8 @@ struct Report {
     found_5mm: usize,
     truths_large: usize,
     found_large: usize,
+    truths_visible: usize,
+    found_visible: usize,
     defect_5mm: usize,
     found_defect_5mm: usize,
     predictions: usize,
@@ -460,6 +470,13 @@ impl Report {
             pct(self.found_large, self.truths_large),
             self.found_large,
             self.truths_large
+        );
+        println!(
+            "  recall, >= {:.0} % visible  {:6.2} % ({} / {})",
+            VISIBLE_SHARE * 100.0,
+            pct(self.found_visible, self.truths_visible),
+            self.found_visible,
+            self.truths_visible
         );
         println!(
             "  recall 5 mm              {:6.2} % ({} / {})",
@@ -572,9 +589,24 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
             }
             faces.push(face);
         }
+        let largest = |small: bool| {
+            faces
+                .iter()
+                .filter(|f| f.small == small)
+                .map(|f| f.area)
+                .max()
+                .unwrap_or(0)
+        };
+        let (largest_5mm, largest_10mm) = (largest(true), largest(false));
         let mut pred_matched = vec![false; n_pred + 1];
         let mut notes = String::new();
         for face in &faces {
+            let largest = if face.small {
+                largest_5mm
+            } else {
+                largest_10mm
+            };
+            let visible = f64::from(face.area) >= VISIBLE_SHARE * f64::from(largest);
             let best = (1..=n_pred)
                 .map(|id| {
                     let inter = face.overlap[id];
@@ -600,11 +632,13 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
             report.truths += 1;
             report.truths_5mm += usize::from(face.small);
             report.truths_large += usize::from(face.area >= LARGE_FACE_PX);
+            report.truths_visible += usize::from(visible);
             report.defect_5mm += usize::from(face.small && face.defect);
             if let Some((id, iou)) = found {
                 report.found += 1;
                 report.found_5mm += usize::from(face.small);
                 report.found_large += usize::from(face.area >= LARGE_FACE_PX);
+                report.found_visible += usize::from(visible);
                 report.found_defect_5mm += usize::from(face.small && face.defect);
                 report.iou_sum += iou;
                 pred_matched[id] = true;
@@ -612,7 +646,11 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                 report.class_right += usize::from(small == face.small);
             } else {
                 let iou = best.map_or(0.0, |b| b.1);
-                notes += &format!(" missed(area {} best IoU {iou:.2})", face.area);
+                let share = f64::from(face.area) / f64::from(largest.max(1));
+                notes += &format!(
+                    " missed(area {} share {share:.2} best IoU {iou:.2})",
+                    face.area
+                );
             }
         }
         for inst in seg

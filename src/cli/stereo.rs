@@ -357,6 +357,11 @@ pub struct BenchArgs {
     /// Also write the disparity of the first thread count (PFM).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Match a pair shrunk by this factor (1 or 2: 2 x 2 box average of the
+    /// rectified pair, not timed), band and ROI scaled alike; the disparity
+    /// is scaled back up (nearest) before the depth error and --out.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub downscale: u8,
 }
 
 #[derive(Serialize)]
@@ -428,6 +433,42 @@ fn depth_error(setup: &Setup, disp: &[u16], truth: &Pfm) -> Option<DepthError> {
     })
 }
 
+/// The image shrunk by 2 (each pixel the rounded mean of a 2 x 2 block;
+/// an odd last row or column is dropped).
+fn halve(img: &Grey) -> Grey {
+    let (w, h) = (img.width / 2, img.height / 2);
+    let p = |x: usize, y: usize| u16::from(img.pixels[y * img.width + x]);
+    let pixels = (0..w * h)
+        .map(|i| {
+            let (x, y) = (2 * (i % w), 2 * (i / w));
+            ((p(x, y) + p(x + 1, y) + p(x, y + 1) + p(x + 1, y + 1) + 2) / 4) as u8
+        })
+        .collect();
+    Grey {
+        width: w,
+        height: h,
+        pixels,
+    }
+}
+
+/// A disparity map of half size (`half_width` columns) scaled back to
+/// `width` x `height`: nearest pixel, values doubled.
+fn double(disp: &[u16], half_width: usize, width: usize, height: usize) -> Vec<u16> {
+    let half_height = disp.len() / half_width;
+    (0..width * height)
+        .map(|i| {
+            let (x, y) = ((i % width) / 2, (i / width) / 2);
+            if x >= half_width || y >= half_height {
+                return INVALID_DISPARITY;
+            }
+            match disp[y * half_width + x] {
+                INVALID_DISPARITY => INVALID_DISPARITY,
+                d => d.saturating_mul(2).min(INVALID_DISPARITY - 1),
+            }
+        })
+        .collect()
+}
+
 fn backend(name: &str) -> anyhow::Result<Backend> {
     Ok(match name {
         "auto" => Backend::detect(),
@@ -453,11 +494,28 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         bail!("need at least one run and one thread count");
     }
     let backend = backend(&args.backend)?;
+    let shrunk = (args.downscale == 2).then(|| Setup {
+        left: halve(left),
+        right: halve(right),
+        band: Band {
+            dmin: setup.band.dmin / 2,
+            dmax: setup.band.dmax.div_ceil(2),
+        },
+        roi: setup.roi.map(|r| Roi {
+            x0: r.x0 / 2,
+            y0: r.y0 / 2,
+            x1: r.x1.div_ceil(2),
+            y1: r.y1.div_ceil(2),
+        }),
+        calibrated: None,
+    });
+    let matched = shrunk.as_ref().unwrap_or(&setup);
+    let (left, right) = (&matched.left, &matched.right);
     let mut disp = vec![0; left.width * left.height];
     let mut timings = Vec::new();
     let mut first = None;
     for &threads in &args.thread_counts {
-        let mut matcher = args.matcher.matcher(&setup, threads, backend)?;
+        let mut matcher = args.matcher.matcher(matched, threads, backend)?;
         matcher.compute(&left.pixels, &right.pixels, &mut disp)?;
         let mut ms: Vec<f64> = (0..args.runs)
             .map(|_| {
@@ -476,14 +534,18 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         if first.is_none() {
             let roi = matcher.roi();
             let valid = disp.iter().filter(|&&d| d != INVALID_DISPARITY).count();
-            let error = truth.as_ref().and_then(|t| depth_error(&setup, &disp, t));
+            let full = match shrunk {
+                Some(_) => double(&disp, left.width, setup.left.width, setup.left.height),
+                None => disp.clone(),
+            };
+            let error = truth.as_ref().and_then(|t| depth_error(&setup, &full, t));
             first = Some((
                 roi,
                 valid as f64 / ((roi.x1 - roi.x0) * (roi.y1 - roi.y0)) as f64,
                 error,
             ));
             if let Some(out) = &args.out {
-                Pfm::from_disparity16(left.width, left.height, &disp).save(out)?;
+                Pfm::from_disparity16(setup.left.width, setup.left.height, &full).save(out)?;
             }
         }
     }
@@ -492,7 +554,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let report = Report {
         width: left.width,
         height: left.height,
-        band: [setup.band.dmin, setup.band.dmax],
+        band: [matched.band.dmin, matched.band.dmax],
         roi: [roi.x0, roi.y0, roi.x1, roi.y1],
         backend: format!("{backend:?}"),
         paths: format!("{:?}", args.matcher.paths),

@@ -50,6 +50,8 @@ pub struct Config {
     pub console: Console,
     pub service: Service,
     pub place: Place,
+    pub park: Park,
+    pub cell: Cell,
     pub ipc: Ipc,
     pub bin: Bin,
     pub segment: Segment,
@@ -103,6 +105,11 @@ pub struct ArmTimeouts {
     pub poll_ms: u32,
     /// Wait before reopening a lost serial link.
     pub reconnect_ms: u32,
+    /// A queued move's deadline is its expected duration times this
+    /// factor, plus `motion_margin_ms`.
+    pub motion_factor: f64,
+    /// Interval of alarm polling while the driver is active.
+    pub alarm_poll_ms: u32,
 }
 
 impl Default for ArmTimeouts {
@@ -115,6 +122,8 @@ impl Default for ArmTimeouts {
             motion_margin_ms: 2_000,
             poll_ms: 200,
             reconnect_ms: 1_000,
+            motion_factor: 2.0,
+            alarm_poll_ms: 500,
         }
     }
 }
@@ -181,6 +190,10 @@ impl Default for Calibration {
 pub struct Workpiece {
     /// Edge of the cubic workpiece; also the layer height.
     pub edge_mm: f64,
+    /// Further sizes sharing the bin with `edge_mm` (a mixed bin), mm;
+    /// empty when every workpiece has edge `edge_mm`. With several sizes a
+    /// face gets the one nearest its measured extent.
+    pub other_edges_mm: Vec<f64>,
     /// A segmented instance whose measured edge differs from `edge_mm` by
     /// more than this is not a workpiece (or not a whole one).
     pub edge_tolerance_mm: f64,
@@ -195,6 +208,7 @@ impl Default for Workpiece {
     fn default() -> Self {
         Workpiece {
             edge_mm: 10.0,
+            other_edges_mm: Vec::new(),
             edge_tolerance_mm: 1.5,
             position_tolerance_mm: 3.0,
             stage_z_mm: -60.0,
@@ -405,7 +419,10 @@ impl Default for Fusion {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Console {
-    pub tty: PathBuf,
+    /// The TTY the console is served on; none when left out
+    /// (`pickcell run --console PATH` gives one too).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tty: Option<PathBuf>,
     pub baud: u32,
     /// Argon2 hash of the technician PIN in PHC string form
     /// (`pickcell console hash-pin` makes one).
@@ -415,7 +432,7 @@ pub struct Console {
 impl Default for Console {
     fn default() -> Self {
         Console {
-            tty: PathBuf::from("/dev/ttyS0"),
+            tty: None,
             baud: 115_200,
             // The factory PIN 2468; the shipped file tells to change it.
             pin_hash: "$argon2id$v=19$m=19456,t=2,p=1$qtl9znklQrM0bhGdhOJpfQ$QpNENOw4drRPWQme8D7opPCQBH4x2ysVQMQzNdLhO+I".to_owned(),
@@ -456,6 +473,95 @@ impl Default for Place {
             y_mm: -180.0,
             z_mm: -40.0,
             r_deg: 0.0,
+        }
+    }
+}
+
+/// Where the arm waits for a frame, out of the cameras' view, in the cell
+/// frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Park {
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub z_mm: f64,
+    pub r_deg: f64,
+}
+
+impl Default for Park {
+    fn default() -> Self {
+        Park {
+            x_mm: 150.0,
+            y_mm: 150.0,
+            z_mm: 60.0,
+            r_deg: 0.0,
+        }
+    }
+}
+
+/// Retries and limits of the cell state machine.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Cell {
+    /// Grasps of one workpiece before it is skipped and reported.
+    pub max_grasp_attempts: u8,
+    /// "Nothing pickable" plans in a row before the cell waits, Idle, for
+    /// a technician.
+    pub max_nothing_pickable: u8,
+    /// Perception overruns between two picks before the cell faults.
+    pub max_overruns: u16,
+    /// Dwell after the end effector switches (vacuum build-up, release).
+    pub tool_settle_ms: u32,
+    /// Height above the target of the approach and lift poses.
+    pub approach_clearance_mm: f64,
+    /// Interval of the control loop's systemd watchdog pings.
+    pub watchdog_ms: u32,
+    pub timeouts: CellTimeouts,
+}
+
+impl Default for Cell {
+    fn default() -> Self {
+        Cell {
+            max_grasp_attempts: 3,
+            max_nothing_pickable: 3,
+            max_overruns: 5,
+            tool_settle_ms: 300,
+            approach_clearance_mm: 20.0,
+            watchdog_ms: 1_000,
+            timeouts: CellTimeouts::default(),
+        }
+    }
+}
+
+/// How long each state of the cell waits for its answer before it faults
+/// (safe stop). Homing waits `arm.timeouts.home_ms`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CellTimeouts {
+    /// The arm driver's first connection and reconciliation.
+    pub boot_ms: u32,
+    /// One queued move (approach, descend, lift, place, park).
+    pub motion_ms: u32,
+    /// One end effector command (grasp, release).
+    pub tool_ms: u32,
+    /// A frame captured after the request.
+    pub frame_ms: u32,
+    /// Perception of one frame; never less than twice the sum of the
+    /// stage budgets (an overrun is an event, not a fault).
+    pub perceive_ms: u32,
+    /// The planner's answer.
+    pub plan_ms: u32,
+}
+
+impl Default for CellTimeouts {
+    fn default() -> Self {
+        CellTimeouts {
+            boot_ms: 10_000,
+            motion_ms: 10_000,
+            tool_ms: 2_000,
+            frame_ms: 2_000,
+            perceive_ms: 5_000,
+            plan_ms: 2_000,
         }
     }
 }
@@ -518,6 +624,13 @@ impl Default for Ipc {
     }
 }
 
+impl Workpiece {
+    /// Every configured edge: `edge_mm`, then `other_edges_mm`.
+    pub fn edges_mm(&self) -> impl Iterator<Item = f64> + '_ {
+        std::iter::once(self.edge_mm).chain(self.other_edges_mm.iter().copied())
+    }
+}
+
 impl Config {
     /// Reads, parses and checks a configuration file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
@@ -567,10 +680,12 @@ impl Config {
             &mut self.cameras.left,
             &mut self.cameras.right,
             &mut self.calibration.file,
-            &mut self.console.tty,
             &mut self.service.state_dir,
             &mut self.segment.model,
-        ] {
+        ]
+        .into_iter()
+        .chain(self.console.tty.as_mut())
+        {
             if path.is_relative() {
                 *path = base.join(&*path);
             }

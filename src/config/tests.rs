@@ -196,3 +196,77 @@ fn the_shipped_iceoryx2_config_is_iceoryx2s_defaults() {
     assert_eq!(shipped, iceoryx2::config::Config::default());
     assert_eq!(shipped.global.root_path().to_string(), "/tmp/iceoryx2/");
 }
+
+#[test]
+fn the_cells_retries_and_timeouts_are_checked_by_key_and_line() {
+    assert_eq!(
+        error_of("[cell]\nmax_grasp_attempts = 3\n\n[cell.timeouts]\nmotion_ms = 5\n"),
+        "config/cell.toml:5:1: cell.timeouts.motion_ms: must be between 10 and 600000, got 5"
+    );
+    assert_eq!(
+        error_of("[cell]\nmax_grasp_attempts = 0\n"),
+        "config/cell.toml:2:1: cell.max_grasp_attempts: must be between 1 and 20, got 0"
+    );
+    assert!(
+        error_of("[cell.timeouts]\nplan_ms = \"soon\"\n")
+            .starts_with("config/cell.toml:2:11: cell.timeouts.plan_ms: invalid type"),
+        "{}",
+        error_of("[cell.timeouts]\nplan_ms = \"soon\"\n")
+    );
+    assert_eq!(
+        error_of("[arm.timeouts]\nmotion_factor = 0.5\n"),
+        "config/cell.toml:2:1: arm.timeouts.motion_factor: must be between 1 and 10, got 0.5"
+    );
+    assert!(
+        error_of("[park]\nx_mm = 0.0\ny_mm = 0.0\n")
+            .starts_with("config/cell.toml:1:2: park: (0, 0) is 0.0 mm from the arm's axis"),
+        "{}",
+        error_of("[park]\nx_mm = 0.0\ny_mm = 0.0\n")
+    );
+}
+
+#[test]
+fn the_console_is_served_only_where_a_tty_is_given() {
+    let config = Config::parse("", Path::new("/etc/pickcell/pickcell.toml")).unwrap();
+    assert_eq!(config.console.tty, None);
+    assert!(!config.to_toml().contains("tty"));
+    let config = Config::parse(
+        "[console]\ntty = \"/dev/ttyS1\"\n",
+        Path::new("/etc/pickcell/pickcell.toml"),
+    )
+    .unwrap();
+    assert_eq!(config.console.tty.as_deref(), Some(Path::new("/dev/ttyS1")));
+    assert_eq!(
+        error_of("[console]\ntty = \"\"\n"),
+        "config/cell.toml:2:1: console.tty: must not be empty"
+    );
+}
+
+#[test]
+fn workpiece_sizes_of_a_mixed_bin_are_checked() {
+    let config = Config::parse(
+        "[workpiece]\nedge_mm = 10.0\nother_edges_mm = [5.0]\n",
+        Path::new("c.toml"),
+    )
+    .unwrap();
+    assert_eq!(config.workpiece.edges_mm().collect::<Vec<_>>(), [10.0, 5.0]);
+    assert_eq!(
+        error_of("[workpiece]\nedge_mm = 10.0\nother_edges_mm = [5.0, 60.0]\n"),
+        "config/cell.toml:3:1: workpiece.other_edges_mm: must be between 1 and 50, got 60"
+    );
+    assert_eq!(
+        error_of("[workpiece]\nedge_mm = 10.0\nother_edges_mm = [8.0]\n"),
+        "config/cell.toml:3:1: workpiece.other_edges_mm: 8 is within twice \
+         workpiece.edge_tolerance_mm (3) of the configured edge 10: the sizes cannot be told apart"
+    );
+    assert_eq!(
+        error_of("[workpiece]\nother_edges_mm = [\"small\"]\n"),
+        "config/cell.toml:2:19: workpiece.other_edges_mm.0: invalid type: string \"small\", expected f64"
+    );
+    // The jaws must open past the largest size.
+    assert_eq!(
+        error_of("[workpiece]\nedge_mm = 5.0\nother_edges_mm = [25.0]\n"),
+        "config/cell.toml:1:1: gripper.opening_mm: must exceed the largest workpiece edge (25) \
+         for the jaws to close around it, got 20"
+    );
+}

@@ -44,6 +44,37 @@ const REACH_MM: (f64, f64) = (85.0, 320.0);
 /// The Magician's z range.
 const Z_MM: (f64, f64) = (-170.0, 175.0);
 
+/// At most this many sizes besides `workpiece.edge_mm`.
+const MAX_OTHER_EDGES: usize = 3;
+
+/// `workpiece.other_edges_mm`: few, in range, and told apart by more than
+/// twice the edge tolerance from each other and from `edge_mm`.
+fn check_other_edges(w: &super::Workpiece) -> Result<(), Invalid> {
+    const KEY: &str = "workpiece.other_edges_mm";
+    if w.other_edges_mm.len() > MAX_OTHER_EDGES {
+        return Err(invalid(
+            KEY,
+            format!(
+                "at most {MAX_OTHER_EDGES} sizes besides workpiece.edge_mm, got {}",
+                w.other_edges_mm.len()
+            ),
+        ));
+    }
+    let apart = 2.0 * w.edge_tolerance_mm;
+    for (i, &e) in w.other_edges_mm.iter().enumerate() {
+        range(KEY, e, 1.0, 50.0)?;
+        if let Some(near) = w.edges_mm().take(i + 1).find(|&o| (o - e).abs() <= apart) {
+            return Err(invalid(
+                KEY,
+                format!(
+                    "{e} is within twice workpiece.edge_tolerance_mm ({apart}) of the configured edge {near}: the sizes cannot be told apart"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 pub fn check(c: &Config) -> Result<(), Invalid> {
     not_empty("arm.serial", &c.arm.serial)?;
     let t = &c.arm.timeouts;
@@ -59,6 +90,8 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
     )?;
     range("arm.timeouts.poll_ms", t.poll_ms, 10, 5_000)?;
     range("arm.timeouts.reconnect_ms", t.reconnect_ms, 10, 60_000)?;
+    range("arm.timeouts.motion_factor", t.motion_factor, 1.0, 10.0)?;
+    range("arm.timeouts.alarm_poll_ms", t.alarm_poll_ms, 10, 60_000)?;
 
     let cam = &c.cameras;
     not_empty("cameras.left", &cam.left)?;
@@ -95,6 +128,10 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
         w.edge_mm,
     )?;
     range("workpiece.stage_z_mm", w.stage_z_mm, Z_MM.0, Z_MM.1)?;
+    check_other_edges(w)?;
+    let (smallest, largest) = w
+        .edges_mm()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), e| (lo.min(e), hi.max(e)));
 
     let g = &c.gripper;
     range("gripper.jaw_width_mm", g.jaw_width_mm, 0.5, 50.0)?;
@@ -102,12 +139,12 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
     range("gripper.jaw_height_mm", g.jaw_height_mm, 0.5, 100.0)?;
     range("gripper.opening_mm", g.opening_mm, 1.0, 100.0)?;
     range("gripper.max_angle_deg", g.max_angle_deg, 0.0, 180.0)?;
-    if c.arm.end_effector == EndEffector::Gripper && g.opening_mm <= w.edge_mm {
+    if c.arm.end_effector == EndEffector::Gripper && g.opening_mm <= largest {
         return Err(invalid(
             "gripper.opening_mm",
             format!(
-                "must exceed workpiece.edge_mm ({}) for the jaws to close around it, got {}",
-                w.edge_mm, g.opening_mm
+                "must exceed the largest workpiece edge ({largest}) for the jaws to close around it, got {}",
+                g.opening_mm
             ),
         ));
     }
@@ -116,12 +153,12 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
     range("suction.cup_diameter_mm", s.cup_diameter_mm, 0.5, 50.0)?;
     range("suction.clearance_mm", s.clearance_mm, 0.0, 20.0)?;
     range("suction.max_tilt_deg", s.max_tilt_deg, 0.0, 60.0)?;
-    if c.arm.end_effector == EndEffector::Suction && s.cup_diameter_mm > w.edge_mm {
+    if c.arm.end_effector == EndEffector::Suction && s.cup_diameter_mm > smallest {
         return Err(invalid(
             "suction.cup_diameter_mm",
             format!(
-                "must not exceed workpiece.edge_mm ({}) for the cup to seal on a top face, got {}",
-                w.edge_mm, s.cup_diameter_mm
+                "must not exceed the smallest workpiece edge ({smallest}) for the cup to seal on a top face, got {}",
+                s.cup_diameter_mm
             ),
         ));
     }
@@ -173,7 +210,9 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
         1_000_000,
     )?;
 
-    not_empty("console.tty", &c.console.tty)?;
+    if let Some(tty) = &c.console.tty {
+        not_empty("console.tty", tty)?;
+    }
     range("console.baud", c.console.baud, 1_200, 4_000_000)?;
     crate::console::auth::check_hash(&c.console.pin_hash)
         .map_err(|err| invalid("console.pin_hash", err.to_string()))?;
@@ -193,6 +232,49 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
     }
     range("place.z_mm", p.z_mm, Z_MM.0, Z_MM.1)?;
     range("place.r_deg", p.r_deg, -90.0, 90.0)?;
+
+    let p = &c.park;
+    let radius = p.x_mm.hypot(p.y_mm);
+    if !(REACH_MM.0..=REACH_MM.1).contains(&radius) {
+        return Err(invalid(
+            "park",
+            format!(
+                "({}, {}) is {radius:.1} mm from the arm's axis; the arm reaches {} to {} mm",
+                p.x_mm, p.y_mm, REACH_MM.0, REACH_MM.1
+            ),
+        ));
+    }
+    range("park.z_mm", p.z_mm, Z_MM.0, Z_MM.1)?;
+    range("park.r_deg", p.r_deg, -90.0, 90.0)?;
+
+    let cell = &c.cell;
+    range("cell.max_grasp_attempts", cell.max_grasp_attempts, 1, 20)?;
+    range(
+        "cell.max_nothing_pickable",
+        cell.max_nothing_pickable,
+        1,
+        100,
+    )?;
+    range("cell.max_overruns", cell.max_overruns, 1, 10_000)?;
+    range("cell.tool_settle_ms", cell.tool_settle_ms, 0, 10_000)?;
+    range(
+        "cell.approach_clearance_mm",
+        cell.approach_clearance_mm,
+        0.0,
+        100.0,
+    )?;
+    range("cell.watchdog_ms", cell.watchdog_ms, 10, 60_000)?;
+    let ct = &cell.timeouts;
+    for (key, ms) in [
+        ("cell.timeouts.boot_ms", ct.boot_ms),
+        ("cell.timeouts.motion_ms", ct.motion_ms),
+        ("cell.timeouts.tool_ms", ct.tool_ms),
+        ("cell.timeouts.frame_ms", ct.frame_ms),
+        ("cell.timeouts.perceive_ms", ct.perceive_ms),
+        ("cell.timeouts.plan_ms", ct.plan_ms),
+    ] {
+        range(key, ms, 10, 600_000)?;
+    }
 
     let bin = &c.bin;
     range(

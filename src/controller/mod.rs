@@ -4,6 +4,7 @@
 //! every step for replay, commits the production log and talks to systemd.
 
 mod arm_link;
+mod console;
 mod perceiver;
 
 use std::path::{Path, PathBuf};
@@ -15,9 +16,11 @@ use calib::StereoRig;
 
 use crate::arm::{Arm, ArmTimeouts};
 use crate::cell::{
-    Action, Cell, CellConfig, Command, Event, Millis, Notify, Record, State, ToolKind,
+    Action, Cell, CellConfig, Command, Event, Millis, Notify, Pose, Record, State, Timeouts,
+    ToolKind,
 };
 use crate::config::{self, Config};
+use crate::console::tty::{self as console_tty, Request};
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
 use crate::replay::record::{LogLimits, RotatingLog};
 use crate::service::production_log::{self, ProductionLog};
@@ -73,12 +76,14 @@ fn arm_timeouts(t: &config::ArmTimeouts) -> ArmTimeouts {
     let ms = |v: u32| Duration::from_millis(u64::from(v));
     ArmTimeouts {
         reply: ms(t.read_ms),
-        attempts: t.read_retries.max(1),
-        home: ms(t.home_ms),
+        write_reply: ms(t.write_ms),
+        attempts: t.read_retries + 1,
+        motion_factor: t.motion_factor,
         motion_margin: ms(t.motion_margin_ms),
+        home: ms(t.home_ms),
         index_poll: ms(t.poll_ms),
+        alarm_poll: ms(t.alarm_poll_ms),
         reconnect: ms(t.reconnect_ms),
-        ..ArmTimeouts::default()
     }
 }
 
@@ -88,24 +93,44 @@ fn perception_budget_ms(config: &Config) -> u64 {
     u64::from(b.rectify_ms + b.stereo_ms + b.segment_ms + b.fuse_ms + b.plan_ms)
 }
 
+/// The state machine's tunables, every one from the configuration.
 fn cell_config(config: &Config) -> CellConfig {
     let um = |mm: f64| (mm * 1000.0).round() as i32;
-    let mut cell = CellConfig::default();
-    cell.tray = crate::cell::Pose {
-        x_um: um(config.place.x_mm),
-        y_um: um(config.place.y_mm),
-        z_um: um(config.place.z_mm),
-        r_mdeg: um(config.place.r_deg),
+    let ms = u64::from;
+    let pose = |x_mm, y_mm, z_mm, r_deg| Pose {
+        x_um: um(x_mm),
+        y_um: um(y_mm),
+        z_um: um(z_mm),
+        r_mdeg: um(r_deg),
     };
-    cell.timeouts.home_ms = u64::from(config.arm.timeouts.home_ms);
-    // An overrun is an event; only a perception that takes twice its whole
-    // budget is a fault.
-    cell.timeouts.perceive_ms = cell
-        .timeouts
-        .perceive_ms
-        .max(2 * perception_budget_ms(config));
-    cell.same_workpiece_um = um(config.workpiece.position_tolerance_mm);
-    cell
+    let (c, t, place, park) = (
+        &config.cell,
+        &config.cell.timeouts,
+        &config.place,
+        &config.park,
+    );
+    CellConfig {
+        timeouts: Timeouts {
+            boot_ms: ms(t.boot_ms),
+            home_ms: ms(config.arm.timeouts.home_ms),
+            motion_ms: ms(t.motion_ms),
+            tool_ms: ms(t.tool_ms),
+            frame_ms: ms(t.frame_ms),
+            // An overrun is an event; only a perception that takes twice
+            // its whole budget is a fault.
+            perceive_ms: ms(t.perceive_ms).max(2 * perception_budget_ms(config)),
+            plan_ms: ms(t.plan_ms),
+        },
+        max_grasp_attempts: c.max_grasp_attempts,
+        max_nothing_pickable: c.max_nothing_pickable,
+        max_overruns: c.max_overruns,
+        watchdog_ms: ms(c.watchdog_ms),
+        tool_settle_ms: ms(c.tool_settle_ms),
+        approach_clearance_um: um(c.approach_clearance_mm),
+        same_workpiece_um: um(config.workpiece.position_tolerance_mm),
+        tray: pose(place.x_mm, place.y_mm, place.z_mm, place.r_deg),
+        park: pose(park.x_mm, park.y_mm, park.z_mm, park.r_deg),
+    }
 }
 
 /// The production log's record for a cell record, where it has one.
@@ -150,9 +175,10 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let (production, totals) = ProductionLog::open(&state).context("opening the production log")?;
     tracing::info!(?totals, dir = %state.display(), "production log open");
 
-    let mut arm = Arm::open(&config.arm.serial, arm_timeouts(&config.arm.timeouts))
+    let timeouts = arm_timeouts(&config.arm.timeouts);
+    let mut arm = Arm::open(&config.arm.serial, timeouts)
         .with_context(|| format!("opening the arm at {}", config.arm.serial.display()))?;
-    let ready = ArmLink::prepare(&mut arm, tool, &config.speeds, Duration::from_secs(3))
+    let ready = ArmLink::prepare(&mut arm, tool, &config.speeds, timeouts.call_budget())
         .context("preparing the arm")?;
 
     let (jobs_tx, jobs) = mpsc::channel::<Job>();
@@ -164,6 +190,20 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let mut cell = Cell::new(cell_config(&config), now());
     let mut recorder = RotatingLog::open(&state.join("events"), EVENT_LOG_LIMITS, &cell)
         .context("opening the event log")?;
+    let console = match &config.console.tty {
+        Some(tty) => Some(
+            console_tty::spawn(
+                tty.clone(),
+                config.console.baud,
+                config.console.pin_hash.clone(),
+            )
+            .context("starting the console thread")?,
+        ),
+        None => None,
+    };
+    // A console command's reply (the state it led to) waits until the
+    // command has been handled.
+    let mut console_command = false;
     let mut io = Io {
         arm,
         link: ArmLink::default(),
@@ -208,6 +248,10 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
             for action in &actions {
                 io.execute(action)?;
             }
+        }
+        if let Some((link, _)) = console.as_ref().filter(|_| console_command) {
+            link.reply(vec![console::state_line(&cell)]);
+            console_command = false;
         }
         // READY normally follows the first verified frame. A cell that
         // faults before that (a workpiece held at boot) is still up and
@@ -299,6 +343,23 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                 Outcome::Failed(why) => tracing::warn!("perception: {why}"),
             }
         }
+        if let Some((link, _)) = &console {
+            if let Some(request) = link.request() {
+                match request {
+                    Request::Command(command) => {
+                        pending.push(Event::Console(command));
+                        console_command = true;
+                    }
+                    Request::Status => {
+                        link.reply(console::status(&cell, io.production.totals(), last_in_bin))
+                    }
+                    Request::Log { count } => {
+                        link.reply(console::log(&state.join(production_log::FILE_NAME), count))
+                    }
+                    Request::Config => link.reply(console::config(&config)),
+                }
+            }
+        }
         if report && !pending.is_empty() {
             let c = cell.counts();
             if c.picks as usize != summary.picks as usize {
@@ -318,6 +379,12 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     drop(io);
     if perceiver_thread.join().is_err() {
         bail!("the perception thread panicked");
+    }
+    if let Some((link, thread)) = console {
+        drop(link);
+        if thread.join().is_err() {
+            bail!("the console thread panicked");
+        }
     }
     Ok(summary)
 }
@@ -347,7 +414,7 @@ fn spawn_perceiver(
         subscriber,
         perception,
         geometry,
-        frame_timeout: Duration::from_millis(u64::from(config.budgets.capture_ms).max(2000)),
+        frame_timeout: Duration::from_millis(u64::from(config.cell.timeouts.frame_ms)),
         budget: Duration::from_millis(perception_budget_ms(config)),
         report,
     };
@@ -431,5 +498,120 @@ impl Io {
             Action::Notify(Notify::Stopping) => notify::stopping("safe stop")?,
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CELL_KEYS: &str = r#"
+[arm.timeouts]
+read_ms = 300
+read_retries = 2
+write_ms = 500
+home_ms = 40000
+motion_margin_ms = 1500
+poll_ms = 150
+reconnect_ms = 700
+motion_factor = 1.5
+alarm_poll_ms = 250
+
+[workpiece]
+position_tolerance_mm = 2.0
+
+[place]
+x_mm = 200.0
+y_mm = -120.0
+z_mm = -30.0
+r_deg = 5.0
+
+[park]
+x_mm = 160.0
+y_mm = 140.0
+z_mm = 50.0
+r_deg = -10.0
+
+[cell]
+max_grasp_attempts = 4
+max_nothing_pickable = 6
+max_overruns = 7
+tool_settle_ms = 450
+approach_clearance_mm = 12.5
+watchdog_ms = 800
+
+[cell.timeouts]
+boot_ms = 11000
+motion_ms = 9000
+tool_ms = 1500
+frame_ms = 2500
+perceive_ms = 60000
+plan_ms = 3000
+"#;
+
+    fn parse(text: &str) -> Config {
+        Config::parse(text, Path::new("cell.toml")).unwrap()
+    }
+
+    #[test]
+    fn every_cell_tunable_comes_from_the_configuration() {
+        let pose = |x_um, y_um, z_um, r_mdeg| Pose {
+            x_um,
+            y_um,
+            z_um,
+            r_mdeg,
+        };
+        let expected = CellConfig {
+            timeouts: Timeouts {
+                boot_ms: 11_000,
+                home_ms: 40_000,
+                motion_ms: 9_000,
+                tool_ms: 1_500,
+                frame_ms: 2_500,
+                perceive_ms: 60_000,
+                plan_ms: 3_000,
+            },
+            max_grasp_attempts: 4,
+            max_nothing_pickable: 6,
+            max_overruns: 7,
+            watchdog_ms: 800,
+            tool_settle_ms: 450,
+            approach_clearance_um: 12_500,
+            same_workpiece_um: 2_000,
+            tray: pose(200_000, -120_000, -30_000, 5_000),
+            park: pose(160_000, 140_000, 50_000, -10_000),
+        };
+        assert_eq!(cell_config(&parse(CELL_KEYS)), expected);
+        // The shipped defaults are the state machine's own.
+        assert_eq!(
+            cell_config(&parse("")).timeouts,
+            CellConfig::default().timeouts
+        );
+    }
+
+    #[test]
+    fn perception_may_take_twice_its_budget_before_the_cell_faults() {
+        let config = parse("[cell.timeouts]\nperceive_ms = 100\n[budgets]\nstereo_ms = 5000\nsegment_ms = 5000\ncycle_ms = 12000\n");
+        let budget = 30 + 5_000 + 5_000 + 20 + 50;
+        assert_eq!(cell_config(&config).timeouts.perceive_ms, 2 * budget);
+    }
+
+    #[test]
+    fn every_driver_timeout_comes_from_the_configuration() {
+        let ms = Duration::from_millis;
+        let expected = ArmTimeouts {
+            reply: ms(300),
+            write_reply: ms(500),
+            attempts: 3,
+            motion_factor: 1.5,
+            motion_margin: ms(1_500),
+            home: ms(40_000),
+            index_poll: ms(150),
+            alarm_poll: ms(250),
+            reconnect: ms(700),
+        };
+        let timeouts = arm_timeouts(&parse(CELL_KEYS).arm.timeouts);
+        assert_eq!(timeouts, expected);
+        assert_eq!(timeouts.call_budget(), ms(2_000));
     }
 }

@@ -18,7 +18,7 @@ use crate::vision::fuse::{
     DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
 };
 use crate::vision::instance::{CubeClass, Instance};
-use crate::vision::layers::layer_of;
+use crate::vision::layers::{classify_edge, layer_of};
 use contacts::{ContactError, Contacts, Footprint, GripperParams, Obstacle, SuctionParams, Target};
 use select::{Choice, Status};
 
@@ -38,6 +38,11 @@ pub struct PlanParams {
     pub tool: Tool,
     /// Tie-break reference point: the bin centre in the cell frame, mm.
     pub bin_centre_mm: [f32; 2],
+    /// The workpiece edges the cell is configured for, mm
+    /// ([`classify_edge`]); empty: the segmenter's class decides.
+    pub edges_mm: Vec<f32>,
+    /// Slack of the size classification, mm.
+    pub edge_tolerance_mm: f32,
 }
 
 impl Default for PlanParams {
@@ -48,6 +53,8 @@ impl Default for PlanParams {
             angle: AngleParams::default(),
             tool: Tool::Gripper(GripperParams::default()),
             bin_centre_mm: [200.0, 0.0],
+            edges_mm: Vec::new(),
+            edge_tolerance_mm: 1.5,
         }
     }
 }
@@ -72,9 +79,14 @@ pub enum PlanError {
 pub struct Row {
     /// The instance's id (the table's `No`).
     pub no: u32,
+    /// The segmenter's class.
     pub class: CubeClass,
+    /// The workpiece's edge, mm: the configured one, or of several the one
+    /// its measured size fits ([`classify_edge`]); the segmenter's class
+    /// where no edge is configured.
+    pub edge_mm: f32,
     /// The fused face; its `centre_mm` is the whole face's centre
-    /// ([`centre::whole_face_centre`]) where the angle is known.
+    /// ([`centre::FaceExtent::whole_centre`]) where the angle is known.
     pub depth: FaceDepth,
     /// Estimated layer (EL), when the face has a depth.
     pub layer: Option<u32>,
@@ -178,21 +190,24 @@ impl Planner {
                 (Some(face), Ok(a)) => cell_angle(face, a, map),
                 _ => None,
             };
+            let extent = match (&face, angle_deg) {
+                (Some(face), Some(a)) => {
+                    centre::FaceExtent::measure(face, a, &inst.mask, disparity, map)
+                }
+                _ => None,
+            };
+            let edge_mm = self.edge_of(inst, face.as_ref(), extent.as_ref());
             // The tool goes to the whole face's centre, not the centroid of
             // its visible part.
-            if let (FaceDepth::Fused(face), Some(a)) = (&mut depth, angle_deg) {
-                let edge = inst.class.edge_mm();
-                if let Some(c) =
-                    centre::whole_face_centre(face, a, edge, &inst.mask, disparity, map)
-                {
-                    face.centre_mm = c;
-                }
+            if let (FaceDepth::Fused(face), Some(extent)) = (&mut depth, &extent) {
+                face.centre_mm = extent.whole_centre(edge_mm);
             }
             plan.rows.push(Row {
                 no: inst.id,
                 class: inst.class,
+                edge_mm,
                 depth,
-                layer: face.map(|f| layer_of(f.z_mm, inst.class.edge_mm())),
+                layer: face.map(|f| layer_of(f.z_mm, edge_mm)),
                 image_angle,
                 angle_deg,
                 contacts: None,
@@ -209,6 +224,28 @@ impl Planner {
         }
         plan.choice = select::choose(&plan.rows, &self.params.tool, self.params.bin_centre_mm);
         Ok(())
+    }
+
+    /// The edge of `inst`: from the configured edges, by its measured size
+    /// and height where it has them; else the configured edge nearest the
+    /// segmenter's class.
+    fn edge_of(
+        &self,
+        inst: &Instance,
+        face: Option<&FusedFace>,
+        extent: Option<&centre::FaceExtent>,
+    ) -> f32 {
+        let edges = &self.params.edges_mm;
+        let class = inst.class.edge_mm();
+        let tolerance = self.params.edge_tolerance_mm;
+        match face {
+            Some(face) => classify_edge(edges, extent.map(|e| e.size()), face.z_mm, tolerance),
+            None => edges
+                .iter()
+                .copied()
+                .min_by(|a, b| (a - class).abs().total_cmp(&(b - class).abs())),
+        }
+        .unwrap_or(class)
     }
 
     /// Contacts of row `i` against every other instance of the frame.
@@ -262,7 +299,7 @@ fn obstacle(
     target: &FusedFace,
     map: &impl PointMap,
 ) -> Option<Obstacle> {
-    let edge = row.class.edge_mm();
+    let edge = row.edge_mm;
     let footprint = match row.angle_deg {
         Some(angle_deg) => Footprint::Square { edge, angle_deg },
         None => Footprint::Disc {

@@ -181,7 +181,7 @@ pub fn status(row: &Row, tool: &Tool) -> Status {
         Tool::Suction(s) => s.max_tilt_deg,
     };
     if let Tool::Gripper(g) = tool {
-        if !g.fits(row.class.edge_mm()) {
+        if !g.fits(row.edge_mm) {
             return Status::Unpickable(Why::ToolDoesNotFit);
         }
     }
@@ -292,6 +292,7 @@ mod tests {
         Row {
             no,
             class: CubeClass::Edge10,
+            edge_mm: 10.0,
             depth: FaceDepth::Fused(face),
             layer: Some(layer),
             image_angle: Ok(EdgeAngle {

@@ -64,7 +64,10 @@ pub fn table(plan: &Plan) -> String {
 #[derive(Debug, serde::Serialize)]
 pub struct JsonRow {
     pub no: u32,
+    /// The segmenter's class.
     pub class: CubeClass,
+    /// The edge the plan uses (the configured one, see [`Row::edge_mm`]).
+    pub edge_mm: f32,
     pub x_mm: Option<f32>,
     pub y_mm: Option<f32>,
     pub z_mm: Option<f32>,
@@ -97,6 +100,7 @@ impl JsonRow {
         Self {
             no: row.no,
             class: row.class,
+            edge_mm: row.edge_mm,
             x_mm: face.map(|f| f.centre_mm[0]),
             y_mm: face.map(|f| f.centre_mm[1]),
             z_mm: face.map(|f| f.z_mm),
@@ -149,6 +153,7 @@ mod tests {
         let row = |no, depth, layer, angle_deg, contacts, status| Row {
             no,
             class: CubeClass::Edge10,
+            edge_mm: 10.0,
             depth,
             layer,
             image_angle: Ok(EdgeAngle {

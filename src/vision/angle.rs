@@ -111,6 +111,8 @@ pub struct AngleScratch {
     points: Vec<[f64; 2]>,
     bins: Vec<f64>,
     hull: Vec<[f64; 2]>,
+    /// Edge points of the line refinement: `[x, y, weight, side]`.
+    edge_points: Vec<[f64; 4]>,
 }
 
 /// The reference's rule, read precisely:
@@ -275,15 +277,25 @@ pub fn min_area_rect_angle(
     Ok(edge_angle(at(lo_e, lo_n), at(hi_e, lo_n)))
 }
 
-/// Histogram of edge orientations: the Scharr gradient of every image pixel
-/// within `band_px` of the mask outline (a pixel whose membership differs
-/// from that of a pixel `band_px` away in one of 8 directions), its
-/// direction folded into [0, 90) (a square's four edge normals coincide
-/// there) and weighted by the squared gradient magnitude, into 1-degree
-/// bins. The fullest bin after a 5-bin circular smoothing is the coarse
-/// angle; the weighted circular mean (over `4 theta`) of the gradients
-/// within 10 degrees of it is the estimate. The returned edge runs from the
-/// mask centroid along the estimated direction.
+/// Histogram of edge orientations, then straight lines through the edges:
+///
+/// 1. Coarse: the Scharr gradient of every image pixel within `band_px` of
+///    the mask outline (a pixel whose membership differs from that of a
+///    pixel `band_px` away in one of 8 directions), its direction folded
+///    into [0, 90) (a square's four edge normals coincide there) and
+///    weighted by the squared gradient magnitude, into 1-degree bins. The
+///    fullest bin after a 5-bin circular smoothing, refined by the weighted
+///    circular mean (over `4 theta`) of the gradients within 10 degrees of
+///    it, is the coarse angle. Per-pixel gradient directions are biased
+///    towards the pixel axes on a rendered or real (sampled) edge, by up to
+///    6 degrees on the twin's cubes, so this is only a start.
+/// 2. Lines ([`refine_by_edge_lines`]): the edge points of each of the
+///    square's four sides, located to a fraction of a pixel, get a straight
+///    line each; the lines' angles, combined, are the estimate. A line
+///    through many points is not biased by the pixel grid.
+///
+/// The returned edge runs from the mask centroid along the estimated
+/// direction.
 pub fn edge_histogram_angle(
     params: &AngleParams,
     image: GrayView<'_>,
@@ -359,13 +371,202 @@ pub fn edge_histogram_angle(
             s += weight * a.sin();
         }
     }
-    let deg = fold90((s.atan2(c).to_degrees() / 4.0) as f32);
+    let coarse = fold90((s.atan2(c).to_degrees() / 4.0) as f32);
+    let deg = refine_by_edge_lines(params, image, mask, centre, coarse, scratch).unwrap_or(coarse);
     let len = (mask.area() as f32).sqrt() / 2.0;
     let (sin, cos) = deg.to_radians().sin_cos();
     Ok(EdgeAngle {
         deg,
         edge: [centre, [centre[0] + len * cos, centre[1] + len * sin]],
     })
+}
+
+/// A side's edge points must have a gradient within this angle of the
+/// side's normal, degrees.
+const SIDE_GATE_DEG: f64 = 20.0;
+/// A side needs this many edge points for a line.
+const MIN_SIDE_POINTS: usize = 8;
+/// Edge points farther than this from their side's first line are dropped
+/// before the second fit, px.
+const LINE_INLIER_PX: f64 = 0.75;
+/// Sides whose lines differ by more than this (mod 90) do not agree,
+/// degrees.
+const SIDE_AGREE_DEG: f32 = 2.0;
+
+/// Refine `coarse` (degrees, [0, 90)) by fitting a line to each side of the
+/// face. Search: every pixel within `band_px + 2` of the mask outline. Each
+/// is given to the side whose outward normal (`coarse + k 90` degrees)
+/// points most nearly from the mask centroid to it, and kept if its
+/// gradient lies within [`SIDE_GATE_DEG`] of that normal (either sign, so
+/// a face darker than its surroundings works too) and its gradient
+/// magnitude is a maximum along the normal (non-maximum suppression); a
+/// parabola through the three magnitudes puts the point to a fraction of a
+/// pixel. Each side with at least [`MIN_SIDE_POINTS`] points gets a
+/// magnitude-weighted total-least-squares line, refitted once without the
+/// points farther than [`LINE_INLIER_PX`] from it. Of the sides' line
+/// angles, those within [`SIDE_AGREE_DEG`] of the one with the most
+/// support are combined by the weighted circular mean over `4 theta`, each
+/// side weighted by its inliers' total magnitude. `None` when no side has
+/// enough points.
+pub fn refine_by_edge_lines(
+    params: &AngleParams,
+    image: GrayView<'_>,
+    mask: &Mask,
+    centre: [f32; 2],
+    coarse: f32,
+    scratch: &mut AngleScratch,
+) -> Option<f32> {
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    let r = i64::from(params.band_px.max(1)) + 2;
+    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && mask.contains(x as u32, y as u32);
+    let px = |x: i64, y: i64| f64::from(image.data()[(y * w + x) as usize]);
+    let grad = |x: i64, y: i64| -> [f64; 2] {
+        if x < 1 || y < 1 || x >= w - 1 || y >= h - 1 {
+            return [0.0; 2];
+        }
+        [
+            3.0 * (px(x + 1, y - 1) - px(x - 1, y - 1))
+                + 10.0 * (px(x + 1, y) - px(x - 1, y))
+                + 3.0 * (px(x + 1, y + 1) - px(x - 1, y + 1)),
+            3.0 * (px(x - 1, y + 1) - px(x - 1, y - 1))
+                + 10.0 * (px(x, y + 1) - px(x, y - 1))
+                + 3.0 * (px(x + 1, y + 1) - px(x + 1, y - 1)),
+        ]
+    };
+    let norm = |g: [f64; 2]| g[0].hypot(g[1]);
+    let normals: [[f64; 2]; 4] = std::array::from_fn(|k| {
+        let a = (f64::from(coarse) + 90.0 * k as f64).to_radians();
+        [a.cos(), a.sin()]
+    });
+    let gate = SIDE_GATE_DEG.to_radians().cos();
+    let [cu, cv] = centre.map(f64::from);
+    let bb = mask.bbox();
+    let points = &mut scratch.edge_points;
+    points.clear();
+    for y in (i64::from(bb.y0) - r).max(1)..(i64::from(bb.y1) + r).min(h - 1) {
+        for x in (i64::from(bb.x0) - r).max(1)..(i64::from(bb.x1) + r).min(w - 1) {
+            let here = inside(x, y);
+            let near_outline = [(-r, 0), (r, 0), (0, -r), (0, r)]
+                .iter()
+                .any(|&(dx, dy)| inside(x + dx, y + dy) != here);
+            if !near_outline {
+                continue;
+            }
+            let (ox, oy) = (x as f64 - cu, y as f64 - cv);
+            let side = (0..4)
+                .max_by(|&a, &b| {
+                    let da = ox * normals[a][0] + oy * normals[a][1];
+                    let db = ox * normals[b][0] + oy * normals[b][1];
+                    da.total_cmp(&db)
+                })
+                .expect("four sides");
+            let n = normals[side];
+            let g = grad(x, y);
+            let m = norm(g);
+            if m == 0.0 || (g[0] * n[0] + g[1] * n[1]).abs() < gate * m {
+                continue;
+            }
+            // Magnitudes one step either way along the normal (nearest
+            // pixel), for the suppression and the sub-pixel peak.
+            let (sx, sy) = (n[0].round() as i64, n[1].round() as i64);
+            let before = norm(grad(x - sx, y - sy));
+            let after = norm(grad(x + sx, y + sy));
+            if m < before || m < after {
+                continue;
+            }
+            let curve = before - 2.0 * m + after;
+            let offset = if curve < 0.0 {
+                (0.5 * (before - after) / curve).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            // The offset is in steps (one pixel along the axis or the
+            // diagonal nearest the normal).
+            points.push([
+                x as f64 + offset * sx as f64,
+                y as f64 + offset * sy as f64,
+                m,
+                side as f64,
+            ]);
+        }
+    }
+    // Each side's line angle (folded) and weight.
+    let mut sides = [None; 4];
+    for (side, slot) in sides.iter_mut().enumerate() {
+        let of_side = |p: &&[f64; 4]| p[3] == side as f64;
+        let Some(line) = fit_line(points.iter().filter(of_side), None) else {
+            continue;
+        };
+        let Some((_, dir, weight)) =
+            fit_line(points.iter().filter(of_side), Some((line, LINE_INLIER_PX)))
+        else {
+            continue;
+        };
+        *slot = Some((fold90(dir[1].atan2(dir[0]).to_degrees() as f32), weight));
+    }
+    // The sides that agree with the best-supported one: a side whose line
+    // follows an occluder's edge or a neighbour's is left out.
+    let support = |a: f32| -> f64 {
+        sides
+            .iter()
+            .flatten()
+            .filter(|(b, _)| error_mod90(a, *b) <= SIDE_AGREE_DEG)
+            .map(|(_, w)| w)
+            .sum()
+    };
+    let (anchor, _) = sides
+        .iter()
+        .flatten()
+        .copied()
+        .max_by(|a, b| support(a.0).total_cmp(&support(b.0)))?;
+    let (mut c4, mut s4) = (0.0, 0.0);
+    for &(a, weight) in sides.iter().flatten() {
+        if error_mod90(a, anchor) <= SIDE_AGREE_DEG {
+            let a = 4.0 * f64::from(a).to_radians();
+            c4 += weight * a.cos();
+            s4 += weight * a.sin();
+        }
+    }
+    Some(fold90((s4.atan2(c4).to_degrees() / 4.0) as f32))
+}
+
+/// A weighted total-least-squares line through `points` (`[x, y, weight,
+/// _]`): `(centroid, unit direction, total weight)`. With `keep`, only the
+/// points within its distance of its line count. `None` with fewer than
+/// [`MIN_SIDE_POINTS`] points or no direction.
+#[allow(clippy::type_complexity)]
+fn fit_line<'a>(
+    points: impl Iterator<Item = &'a [f64; 4]> + Clone,
+    keep: Option<(([f64; 2], [f64; 2], f64), f64)>,
+) -> Option<([f64; 2], [f64; 2], f64)> {
+    let near = |p: &&[f64; 4]| {
+        keep.is_none_or(|((c, d, _), tol)| {
+            ((p[0] - c[0]) * d[1] - (p[1] - c[1]) * d[0]).abs() <= tol
+        })
+    };
+    let pts = points.filter(near);
+    let (mut n, mut sw, mut sx, mut sy) = (0usize, 0.0, 0.0, 0.0);
+    for p in pts.clone() {
+        n += 1;
+        sw += p[2];
+        sx += p[2] * p[0];
+        sy += p[2] * p[1];
+    }
+    if n < MIN_SIDE_POINTS || sw <= 0.0 {
+        return None;
+    }
+    let (mx, my) = (sx / sw, sy / sw);
+    let (mut xx, mut xy, mut yy) = (0.0, 0.0, 0.0);
+    for p in pts {
+        let (dx, dy) = (p[0] - mx, p[1] - my);
+        xx += p[2] * dx * dx;
+        xy += p[2] * dx * dy;
+        yy += p[2] * dy * dy;
+    }
+    // The principal axis of the weighted scatter.
+    let theta = 0.5 * (2.0 * xy).atan2(xx - yy);
+    let spread = xx + yy;
+    (spread > 0.0).then(|| ([mx, my], [theta.cos(), theta.sin()], sw))
 }
 
 /// Convex hull of `pts` (sorted in place) into `hull` (Andrew's monotone

@@ -14,6 +14,51 @@ pub fn layer_of(z_mm: f32, edge_mm: f32) -> u32 {
     }
 }
 
+/// The size of one face, as measured: its largest extent along its own
+/// edges at its fused depth, mm, and whether that is only a lower bound
+/// (the extent ends at a higher surface that hides the rest of the face).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredSize {
+    pub extent_mm: f32,
+    pub at_least: bool,
+}
+
+/// The edge of a face at height `z_mm`, among the configured `edges_mm`.
+///
+/// One configured edge: that edge, whatever the face looks like (the cell
+/// knows its product). Several: only sizes the height allows (a top face
+/// lies at least its own edge above the stage, less `tolerance_mm`), and of
+/// those the one nearest the measured extent; when the extent is only a
+/// lower bound, the smallest edge not below it (less `tolerance_mm`).
+/// Without a measurement, the largest size the height allows. `None` when
+/// no edge is configured.
+pub fn classify_edge(
+    edges_mm: &[f32],
+    size: Option<MeasuredSize>,
+    z_mm: f32,
+    tolerance_mm: f32,
+) -> Option<f32> {
+    if let [only] = edges_mm {
+        return Some(*only);
+    }
+    let allowed = || edges_mm.iter().copied().filter(|&e| e <= z_mm + tolerance_mm);
+    let smallest = edges_mm.iter().copied().reduce(f32::min)?;
+    let pick = match size {
+        None => allowed().reduce(f32::max),
+        Some(MeasuredSize {
+            extent_mm,
+            at_least: true,
+        }) => allowed()
+            .filter(|&e| e >= extent_mm - tolerance_mm)
+            .reduce(f32::min)
+            .or_else(|| allowed().reduce(f32::max)),
+        Some(MeasuredSize { extent_mm, .. }) => allowed()
+            .min_by(|a, b| (a - extent_mm).abs().total_cmp(&(b - extent_mm).abs())),
+    };
+    // A face lower than every size (a blunder) keeps the smallest.
+    Some(pick.unwrap_or(smallest))
+}
+
 /// One workpiece of an evaluation: estimated and actual layer, estimated
 /// and actual top-face height.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -113,6 +158,40 @@ mod tests {
         let z = [22.0, 12.0, 12.0, 21.0, 31.0, 10.0];
         let el: Vec<u32> = z.iter().map(|&z| layer_of(z, 10.0)).collect();
         assert_eq!(el, [2, 1, 1, 2, 3, 1]);
+    }
+
+    #[test]
+    fn one_configured_edge_decides_the_size() {
+        let small = Some(MeasuredSize {
+            extent_mm: 4.0,
+            at_least: false,
+        });
+        // A partly hidden 10 mm face that looks like a 5 mm one is still 10 mm.
+        assert_eq!(classify_edge(&[10.0], small, 20.0, 1.5), Some(10.0));
+        assert_eq!(layer_of(20.0, 10.0), 2);
+        assert_eq!(classify_edge(&[], small, 20.0, 1.5), None);
+    }
+
+    #[test]
+    fn several_edges_classify_by_metric_extent_and_height() {
+        let size = |extent_mm, at_least| {
+            Some(MeasuredSize {
+                extent_mm,
+                at_least,
+            })
+        };
+        let edges = [10.0, 5.0];
+        assert_eq!(classify_edge(&edges, size(9.6, false), 20.0, 1.5), Some(10.0));
+        assert_eq!(classify_edge(&edges, size(5.3, false), 15.0, 1.5), Some(5.0));
+        // Half of a 10 mm face hidden under a higher cube: at least 5.2 mm,
+        // so 5 mm is the smallest size it may be...
+        assert_eq!(classify_edge(&edges, size(5.2, true), 20.0, 1.5), Some(5.0));
+        // ... but 7 mm visible and hidden beyond can only be 10 mm.
+        assert_eq!(classify_edge(&edges, size(7.0, true), 20.0, 1.5), Some(10.0));
+        // A face 5 mm above the stage cannot be a 10 mm cube's.
+        assert_eq!(classify_edge(&edges, size(9.8, false), 5.1, 1.5), Some(5.0));
+        assert_eq!(classify_edge(&edges, None, 10.0, 1.5), Some(10.0));
+        assert_eq!(classify_edge(&edges, None, 1.0, 1.5), Some(5.0));
     }
 
     #[test]

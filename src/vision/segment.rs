@@ -6,7 +6,10 @@
 //! lies on a top face) and "core" (it lies in the eroded centre of one). Cores
 //! of touching faces are kept apart by the erosion, so each connected core is
 //! one instance; the face cells are then given to the nearest core by a
-//! breadth-first growth, and the grid labels are mapped back to image pixels.
+//! breadth-first growth, and the grid labels are mapped back to image pixels:
+//! inside an instance by the cell each pixel lies in, and along its border by
+//! the face logit interpolated at the pixel, so that a border runs between
+//! cells instead of following their blocks.
 //! Everything per frame runs in buffers allocated when the model is loaded.
 
 use std::collections::VecDeque;
@@ -190,9 +193,13 @@ pub struct Segmenter {
     // that training and inference scale identically).
     col_taps: Vec<(u32, u32, f32)>,
     row_taps: Vec<(u32, u32, f32)>,
-    // Grid cell per ROI column / row, for mapping labels back to pixels.
+    // Grid cell per ROI column / row, for mapping labels back to pixels, and
+    // the two grid cells around each (cv2 rule) for interpolating the face
+    // logit along instance borders.
     col_cell: Vec<u32>,
     row_cell: Vec<u32>,
+    col_grid_taps: Vec<(u32, u32, f32)>,
+    row_grid_taps: Vec<(u32, u32, f32)>,
     grid: Vec<u16>,
     queue: VecDeque<u32>,
     tallies: Vec<Tally>,
@@ -280,6 +287,8 @@ impl Segmenter {
             row_taps: bilinear_taps(roi.y, roi.height, in_h),
             col_cell: nearest_cells(roi.width, out_w),
             row_cell: nearest_cells(roi.height, out_h),
+            col_grid_taps: bilinear_taps(0, out_w as u32, roi.width as usize),
+            row_grid_taps: bilinear_taps(0, out_h as u32, roi.height as usize),
             roi,
             grid: vec![NO_SEED; cells],
             queue: VecDeque::with_capacity(cells),
@@ -330,7 +339,7 @@ impl Segmenter {
             .as_slice::<f32>()
             .map_err(|e| SegmentError::Run(format!("output is not f32: {e:#}")))?;
         self.label_grid(logits);
-        self.paint_labels();
+        self.paint_labels(&logits[FACE * self.out_w * self.out_h..][..self.out_w * self.out_h]);
         self.times = SegmentTimes {
             pre: t1 - t0,
             network: t2 - t1,
@@ -380,9 +389,12 @@ impl Segmenter {
         );
     }
 
-    /// Maps grid labels to image pixels (nearest cell) and measures each
-    /// instance in pixels.
-    fn paint_labels(&mut self) {
+    /// Maps grid labels to image pixels and measures each instance in
+    /// pixels. A pixel whose four surrounding cells carry one label takes
+    /// it; elsewhere (along borders) it is on a face where the face logit
+    /// interpolated at it passes the threshold, and then takes the label of
+    /// the cell it lies in, or else of the nearest labelled cell around it.
+    fn paint_labels(&mut self, face: &[f32]) {
         self.labels.fill(0);
         let n_kept = self.tallies.iter().map(|t| t.keep_as).max().unwrap_or(0) as usize;
         // Move each kept instance's tally down to its new id (never above
@@ -404,13 +416,30 @@ impl Segmenter {
         }
         scores.truncate(n_kept + 1);
         let stride = self.image_w as usize;
-        for (ry, &cy) in self.row_cell.iter().enumerate() {
+        let face_logit = logit(self.config.face_threshold);
+        let out_w = self.out_w;
+        let grid_row = |cy: u32| &self.grid[cy as usize * out_w..][..out_w];
+        let face_row = |cy: u32| &face[cy as usize * out_w..][..out_w];
+        let columns = self.col_cell.iter().zip(&self.col_grid_taps);
+        for (ry, (&cy, &(gy0, gy1, fy))) in
+            self.row_cell.iter().zip(&self.row_grid_taps).enumerate()
+        {
             let y = self.roi.y + ry as u32;
-            let grid_row = &self.grid[cy as usize * self.out_w..][..self.out_w];
+            let (own, top, bottom) = (grid_row(cy), grid_row(gy0), grid_row(gy1));
+            let (face_top, face_bottom) = (face_row(gy0), face_row(gy1));
             let row = &mut self.labels[y as usize * stride + self.roi.x as usize..]
                 [..self.roi.width as usize];
-            for (rx, (px, &cx)) in row.iter_mut().zip(&self.col_cell).enumerate() {
-                let id = grid_row[cx as usize];
+            for (rx, (px, (&cx, &(gx0, gx1, fx)))) in
+                row.iter_mut().zip(columns.clone()).enumerate()
+            {
+                let (x0, x1) = (gx0 as usize, gx1 as usize);
+                let id = pixel_label(
+                    [top[x0], top[x1], bottom[x0], bottom[x1]],
+                    own[cx as usize],
+                    [face_top[x0], face_top[x1], face_bottom[x0], face_bottom[x1]],
+                    (fx, fy),
+                    face_logit,
+                );
                 if id == 0 {
                     continue;
                 }
@@ -544,6 +573,43 @@ fn label_grid(
     }
 }
 
+/// The label of one pixel from the labels and face logits of the four grid
+/// cells around it (top-left, top-right, bottom-left, bottom-right), the
+/// label of the cell it lies in (`own`), and its position `(fx, fy)` between
+/// the cells' centres: see [`Segmenter::paint_labels`].
+fn pixel_label(
+    around: [u16; 4],
+    own: u16,
+    face: [f32; 4],
+    (fx, fy): (f32, f32),
+    face_logit: f32,
+) -> u16 {
+    if around.iter().all(|&a| a == around[0]) {
+        // Inside an instance or the background: every labelled cell is a
+        // face cell, so the interpolated logit would agree.
+        return around[0];
+    }
+    let weights = [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ];
+    let logit: f32 = face.iter().zip(weights).map(|(f, w)| f * w).sum();
+    if logit <= face_logit {
+        0
+    } else if own != 0 {
+        own
+    } else {
+        around
+            .into_iter()
+            .zip(weights)
+            .filter(|&(a, _)| a != 0)
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(0, |(a, _)| a)
+    }
+}
+
 /// Source taps for scaling `len` pixels starting at `start` to `out` samples,
 /// with pixel centres aligned as cv2.resize INTER_LINEAR does.
 fn bilinear_taps(start: u32, len: u32, out: usize) -> Vec<(u32, u32, f32)> {
@@ -601,6 +667,21 @@ mod tests {
         let taps = bilinear_taps(0, 4, 8);
         assert_eq!(taps[0], (0, 1, 0.0));
         assert_eq!(taps[7], (3, 3, 0.0));
+    }
+
+    #[test]
+    fn border_pixels_follow_the_interpolated_face_logit() {
+        // Left cells instance 1 (logit 3), right cells background (-1).
+        let (around, face) = ([1, 0, 1, 0], [3.0, -1.0, 3.0, -1.0]);
+        // A quarter of the way across: logit 2, on the face, in cell 1.
+        assert_eq!(pixel_label(around, 1, face, (0.25, 0.5), 0.0), 1);
+        // Past the zero crossing at 0.75 but still in the right cell: off.
+        assert_eq!(pixel_label(around, 0, face, (0.8, 0.5), 0.0), 0);
+        // Before the crossing but in the background cell: the nearest
+        // labelled cell gives the label.
+        assert_eq!(pixel_label(around, 0, face, (0.6, 0.5), 0.0), 1);
+        // Four equal labels are taken as they are.
+        assert_eq!(pixel_label([2; 4], 2, [0.5; 4], (0.5, 0.5), 0.0), 2);
     }
 
     #[test]

@@ -69,10 +69,88 @@ pub struct ToolState {
 /// A pseudo-terminal in raw mode with its slave symlinked at `link`.
 struct Pty {
     master: OwnedFd,
-    /// Held open so that the master does not hang up between clients.
-    _slave: OwnedFd,
+    /// Held open so that the master does not hang up between clients. It
+    /// also keeps the slave's tty alive past a client's last close, and
+    /// with it a client's TIOCEXCL: see [`Clients`].
+    slave: OwnedFd,
+    clients: Clients,
     slave_path: CString,
     link: PathBuf,
+}
+
+/// Tells when the last client of the slave has closed it.
+///
+/// A serial client such as serialport sets TIOCEXCL at open and clears it
+/// on close; killed, it never clears it. On a real serial adapter the tty
+/// is freed at its last close, exclusivity with it, so a restarted client
+/// opens the port again. The pty's tty lives as long as the twin holds the
+/// slave, so the twin does what that last close would: when the last
+/// client has closed, it clears exclusivity (TIOCNXCL) on its own slave fd.
+///
+/// inotify reports every close of the slave, a killed process's included
+/// (the kernel closes its files). It cannot count clients: two identical
+/// events queued before the twin reads them are merged into one. So a
+/// close is only the cue; whether another process still has the slave open
+/// is read from /proc.
+struct Clients {
+    inotify: OwnedFd,
+    slave: PathBuf,
+}
+
+impl Clients {
+    fn watch(slave: &CString) -> rustix::io::Result<Clients> {
+        use rustix::fs::inotify::{self, CreateFlags, WatchFlags};
+        let inotify = inotify::init(CreateFlags::NONBLOCK | CreateFlags::CLOEXEC)?;
+        inotify::add_watch(&inotify, slave.as_c_str(), WatchFlags::CLOSE)?;
+        Ok(Clients {
+            inotify,
+            slave: PathBuf::from(slave.to_string_lossy().into_owned()),
+        })
+    }
+
+    /// True when the slave was closed since the last call and no other
+    /// process has it open now.
+    fn last_closed(&mut self) -> Result<bool, ServeError> {
+        use rustix::fs::inotify::Reader;
+        let mut buf = [std::mem::MaybeUninit::<u8>::uninit(); 1024];
+        let mut events = Reader::new(&self.inotify, &mut buf);
+        let mut closed = false;
+        loop {
+            match events.next() {
+                // Only close events are asked for (or a queue overflow,
+                // which may have hidden one).
+                Ok(_) => closed = true,
+                Err(rustix::io::Errno::AGAIN | rustix::io::Errno::INTR) => break,
+                Err(e) => return Err(ServeError::Io(e.into())),
+            }
+        }
+        Ok(closed && !held_elsewhere(&self.slave))
+    }
+}
+
+/// Whether a process other than this one has `path` open, from the
+/// /proc/PID/fd links this process may read. Those it may not read belong
+/// to other users, who cannot open the twin's pty (its mode is 0620),
+/// root aside.
+fn held_elsewhere(path: &Path) -> bool {
+    let me = std::process::id().to_string();
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return false;
+    };
+    procs.flatten().any(|proc| {
+        let name = proc.file_name();
+        let is_pid = name
+            .to_str()
+            .is_some_and(|n| n.bytes().all(|b| b.is_ascii_digit()));
+        if !is_pid || name.to_str() == Some(&me) {
+            return false;
+        }
+        let Ok(fds) = std::fs::read_dir(proc.path().join("fd")) else {
+            return false;
+        };
+        fds.flatten()
+            .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|target| target == path))
+    })
 }
 
 impl Pty {
@@ -94,6 +172,7 @@ impl Pty {
         let mut termios = rustix::termios::tcgetattr(&slave).map_err(pty)?;
         termios.make_raw();
         rustix::termios::tcsetattr(&slave, OptionalActions::Now, &termios).map_err(pty)?;
+        let clients = Clients::watch(&slave_path).map_err(pty)?;
         let flags = rustix::fs::fcntl_getfl(&master).map_err(pty)?;
         rustix::fs::fcntl_setfl(&master, flags | OFlags::NONBLOCK).map_err(pty)?;
         match std::fs::symlink_metadata(link) {
@@ -117,10 +196,20 @@ impl Pty {
         })?;
         Ok(Pty {
             master,
-            _slave: slave,
+            slave,
+            clients,
             slave_path,
             link: link.to_owned(),
         })
+    }
+
+    /// Clears a departed client's exclusivity once the last client has
+    /// closed, as the last close of a real serial port does.
+    fn release_exclusive(&mut self) -> Result<(), ServeError> {
+        if self.clients.last_closed()? {
+            rustix::termios::ioctl_tiocnxcl(&self.slave).map_err(|e| ServeError::Io(e.into()))?;
+        }
+        Ok(())
     }
 
     /// Waits up to `timeout` for input and reads what there is.
@@ -262,8 +351,11 @@ impl Server {
                 };
                 self.log.write(now, &fault)?;
             }
-            let n = match &self.pty {
-                Some(pty) => pty.read(&mut buf, POLL)?,
+            let n = match &mut self.pty {
+                Some(pty) => {
+                    pty.release_exclusive()?;
+                    pty.read(&mut buf, POLL)?
+                }
                 None => {
                     std::thread::sleep(POLL);
                     0

@@ -2,8 +2,9 @@
 //! set where the neighbour is darker than the centre.
 //!
 //! Why 9 x 7: it is the largest full window whose 62 bits fit one `u64`, so
-//! the Hamming cost is one xor and one popcount per disparity (AVX-512 does
-//! eight at a time with `vpopcntq`). A full census keeps every comparison,
+//! the Hamming cost is one xor and one popcount per disparity (AVX-512
+//! BITALG does it on four 16-bit planes of the codes, 32 disparities per
+//! `vpopcntw`). A full census keeps every comparison,
 //! which matches better on the rig's weakly textured resin faces than a
 //! centre-symmetric or sparse census of the same size; the window is wider
 //! than tall because matching runs along rows. Census only compares grey
@@ -92,12 +93,30 @@ pub fn census_row(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: AVX-512 BW is present, checked just above.
+            unsafe { census_row_avx512(image, width, height, y, planes, out) };
+            return;
+        }
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present, checked just above.
             unsafe { census_row_avx2(image, width, height, y, planes, out) };
             return;
         }
     }
+    census_row_generic(image, width, height, y, planes, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx2")]
+fn census_row_avx512(
+    image: &[u8],
+    width: usize,
+    height: usize,
+    y: usize,
+    planes: &mut [u8],
+    out: &mut [u64],
+) {
     census_row_generic(image, width, height, y, planes, out);
 }
 

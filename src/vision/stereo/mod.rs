@@ -11,9 +11,11 @@
 //! `overlap_rows` rows beyond its edges so that the vertical paths are warm
 //! where its output starts. The result is deterministic for a given thread
 //! count (and identical on every backend), but not across thread counts at
-//! the band seams.
+//! the band seams. The worker threads are started once, with the matcher
+//! (see `pool`), and a steady-state frame allocates nothing.
 
 pub mod census;
+mod pool;
 mod sgm;
 pub mod simd;
 mod speckle;
@@ -142,15 +144,65 @@ impl Default for StereoParams {
     }
 }
 
-/// A matcher for one image size, band and ROI, owning all its buffers.
+/// A matcher for one image size, band and ROI, owning all its buffers and
+/// its worker threads.
 pub struct StereoMatcher {
+    geometry: sgm::Geometry,
+    backend: Backend,
+    speckle_size: usize,
+    speckle_range: u16,
+    /// The last band, matched on the calling thread.
+    own: BandWorker,
+    /// One thread per other band.
+    pool: pool::Pool,
+    speckle: speckle::SpeckleFilter,
+}
+
+/// Everything one band needs: its rows and its buffers.
+pub(crate) struct BandWorker {
     geometry: sgm::Geometry,
     params: StereoParams,
     backend: Backend,
-    /// Output rows `[start, end)` of each worker.
-    bands: Vec<(usize, usize)>,
-    workspaces: Vec<sgm::Workspace>,
-    speckle: speckle::SpeckleFilter,
+    /// Output rows `[start, end)`.
+    rows: (usize, usize),
+    workspace: sgm::Workspace,
+}
+
+impl BandWorker {
+    /// Match this band (with its overlap) into `mine`, its rows of the output.
+    fn run(&mut self, left: &[u8], right: &[u8], mine: &mut [u16]) {
+        let (g, overlap) = (&self.geometry, self.params.overlap_rows);
+        let (a, b) = self.rows;
+        let (ys, ye) = (
+            a.saturating_sub(overlap).max(g.roi.y0),
+            (b + overlap).min(g.roi.y1),
+        );
+        dispatch(
+            self.backend,
+            g,
+            &self.params,
+            &mut self.workspace,
+            left,
+            right,
+            ys,
+            ye,
+            a,
+            mine,
+        );
+    }
+
+    /// This band's rows of the output image `out` of `pixels` elements.
+    ///
+    /// # Safety
+    /// `out` is valid for `pixels` elements for `'a`, and nothing else
+    /// accesses this band's rows meanwhile.
+    unsafe fn rows_of<'a>(&self, out: *mut u16, pixels: usize) -> &'a mut [u16] {
+        let w = self.geometry.width;
+        let (a, b) = self.rows;
+        assert!(b * w <= pixels, "band rows outside the output image");
+        // SAFETY: in bounds (checked above); exclusive by the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(out.add(a * w), (b - a) * w) }
+    }
 }
 
 impl StereoMatcher {
@@ -226,26 +278,33 @@ impl StereoMatcher {
         };
         let rows = clipped.y1 - clipped.y0;
         let threads = params.threads.min(rows);
-        let bands: Vec<(usize, usize)> = (0..threads)
+        let mut workers: Vec<BandWorker> = (0..threads)
             .map(|t| {
-                (
+                let (a, b) = (
                     clipped.y0 + rows * t / threads,
                     clipped.y0 + rows * (t + 1) / threads,
-                )
+                );
+                BandWorker {
+                    geometry,
+                    params: params.clone(),
+                    backend,
+                    rows: (a, b),
+                    workspace: sgm::Workspace::new(
+                        &geometry,
+                        b - a + 2 * params.overlap_rows,
+                        params.paths,
+                    ),
+                }
             })
             .collect();
-        let workspaces = bands
-            .iter()
-            .map(|&(a, b)| {
-                sgm::Workspace::new(&geometry, b - a + 2 * params.overlap_rows, params.paths)
-            })
-            .collect();
+        let own = workers.pop().expect("at least one thread");
         Ok(StereoMatcher {
             geometry,
-            params,
             backend,
-            bands,
-            workspaces,
+            speckle_size: params.speckle_size,
+            speckle_range: params.speckle_range,
+            own,
+            pool: pool::Pool::new(workers),
             speckle: speckle::SpeckleFilter::new(width, height),
         })
     }
@@ -292,30 +351,9 @@ impl StereoMatcher {
         let w = g.width;
         out[..g.roi.y0 * w].fill(INVALID_DISPARITY);
         out[g.roi.y1 * w..].fill(INVALID_DISPARITY);
-        let (params, backend, overlap) = (&self.params, self.backend, self.params.overlap_rows);
-        let run = |a: usize, b: usize, ws: &mut sgm::Workspace, mine: &mut [u16]| {
-            let (ys, ye) = (
-                a.saturating_sub(overlap).max(g.roi.y0),
-                (b + overlap).min(g.roi.y1),
-            );
-            dispatch(backend, &g, params, ws, left, right, ys, ye, a, mine);
-        };
-        let count = self.bands.len();
-        let (bands, workspaces) = (&self.bands, &mut self.workspaces);
-        std::thread::scope(|scope| {
-            let mut rest = &mut out[g.roi.y0 * w..g.roi.y1 * w];
-            for (t, (&(a, b), ws)) in bands.iter().zip(workspaces.iter_mut()).enumerate() {
-                let (mine, tail) = std::mem::take(&mut rest).split_at_mut((b - a) * w);
-                rest = tail;
-                if t + 1 == count {
-                    run(a, b, ws, mine);
-                } else {
-                    scope.spawn(move || run(a, b, ws, mine));
-                }
-            }
-        });
+        self.pool.run(left, right, out, &mut self.own);
         self.speckle
-            .apply(out, self.params.speckle_size, self.params.speckle_range);
+            .apply(out, self.speckle_size, self.speckle_range);
         Ok(())
     }
 }
@@ -375,7 +413,7 @@ unsafe fn band_avx2(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vpopcntdq,avx2")]
+#[target_feature(enable = "avx512f,avx512bw,avx512bitalg,avx2")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn band_avx512(
     g: &sgm::Geometry,
@@ -388,7 +426,7 @@ unsafe fn band_avx512(
     out_start: usize,
     out: &mut [u16],
 ) {
-    // SAFETY: this function only runs where AVX-512 F, BW and VPOPCNTDQ were detected.
+    // SAFETY: this function only runs where AVX-512 F, BW and BITALG were detected.
     unsafe {
         sgm::match_band::<simd::Avx512>(g, params, ws, left, right, y_start, y_end, out_start, out)
     }

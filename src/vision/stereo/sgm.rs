@@ -57,9 +57,13 @@ impl Geometry {
 pub struct Workspace {
     rows: usize,
     census_left: Vec<u64>,
-    census_right_rev: Vec<u64>,
+    /// Per row, four planes of 16 bits of the right codes, each row reversed
+    /// (see [`cost_row`]) and followed by `dp` zeros.
+    census_right_rev: Vec<u16>,
     census_tmp: Vec<u64>,
     planes: Vec<u8>,
+    /// [`PAD_COST`] on the padding lanes of a disparity vector, else 0.
+    pad: Vec<u16>,
     cost: Vec<u16>,
     /// Rows x vertical directions x ROI width x padded band: the downward paths.
     down: Vec<u8>,
@@ -69,7 +73,6 @@ pub struct Workspace {
     vertical_cur: Vec<u16>,
     vertical_prev_min: Vec<u16>,
     vertical_cur_min: Vec<u16>,
-    scratch: Vec<u16>,
     right_disp: Vec<i32>,
     right_cost: Vec<u16>,
 }
@@ -88,21 +91,22 @@ impl Workspace {
     pub fn new(geometry: &Geometry, rows: usize, paths: super::Paths) -> Workspace {
         let (w, dp, rw) = (geometry.width, geometry.padded(), geometry.roi_width());
         let dirs = vertical_dirs(paths).len();
+        let d = geometry.count();
         Workspace {
             rows,
             census_left: vec![0; rows * w],
-            census_right_rev: vec![0; rows * (w + dp)],
+            census_right_rev: vec![0; rows * PLANES * (w + dp)],
             census_tmp: vec![0; w],
             planes: vec![0; 8 * w],
-            cost: vec![0; rw * dp],
+            pad: (0..dp).map(|k| if k < d { 0 } else { PAD_COST }).collect(),
+            cost: vec![0; GROUP * rw * dp],
             down: vec![0; rows * dirs * rw * dp],
-            total: vec![0; rw * dp],
-            horizontal: vec![0; 2 * dp],
+            total: vec![0; GROUP * rw * dp],
+            horizontal: vec![0; 2 * GROUP * dp],
             vertical_prev: guarded_slots(dirs * (rw + 2), dp),
             vertical_cur: guarded_slots(dirs * (rw + 2), dp),
             vertical_prev_min: vec![0; dirs * (rw + 2)],
             vertical_cur_min: vec![0; dirs * (rw + 2)],
-            scratch: vec![0; dp],
             right_disp: vec![0; w],
             right_cost: vec![0; w],
         }
@@ -197,30 +201,41 @@ unsafe fn add_into<L: Lanes>(sum: *mut u16) -> impl FnMut(usize, L::V) {
     move |o, v| unsafe { L::store(sum.add(o), L::add(L::load(sum.add(o)), v)) }
 }
 
-/// Matching costs of band row `r` for every ROI pixel into `cost`.
+/// The census codes are split into this many planes of 16 bits.
+const PLANES: usize = 4;
+
+/// Matching costs of band row `r` for every ROI pixel into row `slot` of
+/// `cost`; the padding lanes get [`PAD_COST`] on top of their Hamming
+/// distance.
 #[inline(always)]
-unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize) {
+unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: usize) {
     let (w, dp, d) = (g.width, g.padded(), g.count());
+    let stride = w + dp;
     let left = &ws.census_left[r * w..(r + 1) * w];
-    let right = &ws.census_right_rev[r * (w + dp)..(r + 1) * (w + dp)];
+    let right = &ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
+    let pad = ws.pad.as_ptr();
+    let cost = &mut ws.cost[slot * g.roi_width() * dp..(slot + 1) * g.roi_width() * dp];
     for (i, x) in (g.roi.x0..g.roi.x1).enumerate() {
         // Reversed right row: right code of x - dmin - k sits at
         // w - 1 - x + dmin + k, so the band is one contiguous run.
         let start = w - 1 - x + usize::from(g.band.dmin);
-        let out = &mut ws.cost[i * dp..(i + 1) * dp];
+        let out = cost[i * dp..(i + 1) * dp].as_mut_ptr();
+        let code = left[x];
+        let planes = [0, 1, 2, 3].map(|b| L::splat((code >> (16 * b)) as u16));
         for k in (0..dp / L::N).map(|k| k * L::N) {
-            debug_assert!(start + k + L::N <= right.len());
-            // SAFETY: start + dp <= w + dp (the ROI keeps x >= dmax - 1), and
-            // out holds dp elements.
+            debug_assert!((PLANES - 1) * stride + start + k + L::N <= right.len());
+            // SAFETY: start + dp <= stride (the ROI keeps x >= dmax - 1), so
+            // every plane read stays in this row; out and pad hold dp.
             unsafe {
-                L::hamming(
-                    left[x],
-                    right.as_ptr().add(start + k),
-                    out.as_mut_ptr().add(k),
-                )
-            };
+                let h = L::hamming(&planes, right.as_ptr().add(start + k), stride);
+                let h = if k + L::N > d {
+                    L::adds(h, L::load(pad.add(k)))
+                } else {
+                    h
+                };
+                L::store(out.add(k), h);
+            }
         }
-        out[d..].fill(PAD_COST);
     }
 }
 
@@ -234,6 +249,7 @@ fn census_rows(
     y_end: usize,
 ) {
     let (w, h, dp) = (g.width, g.height, g.padded());
+    let stride = w + dp;
     for (r, y) in (y_start..y_end).enumerate() {
         census::census_row(
             left,
@@ -244,11 +260,13 @@ fn census_rows(
             &mut ws.census_left[r * w..(r + 1) * w],
         );
         census::census_row(right, w, h, y, &mut ws.planes, &mut ws.census_tmp);
-        let rev = &mut ws.census_right_rev[r * (w + dp)..(r + 1) * (w + dp)];
-        for (dst, src) in rev.iter_mut().zip(ws.census_tmp.iter().rev()) {
-            *dst = *src;
+        let rev = &mut ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
+        for (b, plane) in rev.chunks_exact_mut(stride).enumerate() {
+            for (dst, src) in plane.iter_mut().zip(ws.census_tmp.iter().rev()) {
+                *dst = (src >> (16 * b)) as u16;
+            }
+            plane[w..].fill(0);
         }
-        rev[w..].fill(0);
     }
 }
 
@@ -289,10 +307,10 @@ pub unsafe fn match_band<L: Lanes>(
     ws.vertical_prev_min.fill(0);
     for r in 0..rows {
         // SAFETY: the CPU supports L (the caller's contract).
-        unsafe { cost_row::<L>(g, ws, r) };
+        unsafe { cost_row::<L>(g, ws, r, 0) };
         for (k, &dx) in dirs.iter().enumerate() {
             let down = ws.down[r * row_bytes + k * plane..][..plane].as_mut_ptr();
-            vertical_path::<L>(ws, k, dx, rw, dp, p1, p2, |i, o, v| {
+            vertical_path::<L>(ws, 0, k, dx, rw, dp, p1, p2, |i, o, v| {
                 // SAFETY: i < rw and o < dp: inside this direction's plane.
                 unsafe { L::store_u8(down.add(i * dp + o), v) }
             });
@@ -300,83 +318,110 @@ pub unsafe fn match_band<L: Lanes>(
         swap_vertical(ws);
     }
 
-    // Upwards: the stored paths plus the paths from the row below and both
-    // horizontal paths (interleaved: two independent dependency chains per
-    // iteration), summed into a row buffer, then the decision for that row.
+    // Upwards, GROUP rows at a time: per row, the stored paths plus the
+    // paths from the row below, summed into that row's buffer; then both
+    // horizontal paths of every row of the group (2 * GROUP independent
+    // dependency chains), then the decisions.
     reset_guarded(&mut ws.vertical_prev, dp);
     ws.vertical_prev_min.fill(0);
-    for r in (0..rows).rev() {
-        // SAFETY: as above.
-        unsafe { cost_row::<L>(g, ws, r) };
-        let down = &ws.down[r * row_bytes..(r + 1) * row_bytes];
-        let total = ws.total.as_mut_ptr();
-        for j in (0..plane).step_by(L::N) {
-            let mut acc = L::splat(0);
-            for k in 0..dirs.len() {
-                // SAFETY: k * plane + j + N <= row_bytes; total holds plane u16.
-                acc = L::add(acc, unsafe { L::load_u8(down.as_ptr().add(k * plane + j)) });
-            }
+    let mut top = rows;
+    while top > 0 {
+        let group = top.min(GROUP);
+        for q in 0..group {
+            let r = top - 1 - q;
             // SAFETY: as above.
-            unsafe { L::store(total.add(j), acc) };
+            unsafe { cost_row::<L>(g, ws, r, q) };
+            let down = &ws.down[r * row_bytes..(r + 1) * row_bytes];
+            let total = ws.total[q * plane..(q + 1) * plane].as_mut_ptr();
+            for j in (0..plane).step_by(L::N) {
+                let mut acc = L::splat(0);
+                for k in 0..dirs.len() {
+                    // SAFETY: k * plane + j + N <= row_bytes; total holds plane u16.
+                    acc = L::add(acc, unsafe { L::load_u8(down.as_ptr().add(k * plane + j)) });
+                }
+                // SAFETY: as above.
+                unsafe { L::store(total.add(j), acc) };
+            }
+            for (k, &dx) in dirs.iter().enumerate() {
+                // Going up, a diagonal that came down-right returns up-left.
+                vertical_path::<L>(ws, q, k, -dx, rw, dp, p1, p2, |i, o, v| {
+                    // SAFETY: i < rw, o < dp: inside the row buffer.
+                    unsafe { add_into::<L>(total.add(i * dp))(o, v) }
+                });
+            }
+            swap_vertical(ws);
         }
-        for (k, &dx) in dirs.iter().enumerate() {
-            // Going up, a diagonal that came down-right returns up-left.
-            vertical_path::<L>(ws, k, -dx, rw, dp, p1, p2, |i, o, v| {
-                // SAFETY: i < rw, o < dp: inside the row buffer.
-                unsafe { add_into::<L>(total.add(i * dp))(o, v) }
-            });
+        if group == GROUP {
+            horizontal::<L, GROUP>(ws, rw, dp, p1, p2);
+        } else {
+            horizontal::<L, 1>(ws, rw, dp, p1, p2);
         }
-        swap_vertical(ws);
-        let cost = ws.cost.as_ptr();
-        ws.horizontal.fill(0);
-        let h = ws.horizontal.as_mut_ptr();
-        let (mut min_lr, mut min_rl) = (0, 0);
-        for j in 0..rw {
-            let (a, b) = (j * dp, (rw - 1 - j) * dp);
-            // SAFETY: a, b < rw * dp: cost and total hold rw vectors of dp,
-            // horizontal holds two.
-            unsafe {
-                min_lr = step::<L>(
-                    cost.add(a),
-                    h,
-                    min_lr,
-                    h,
-                    false,
-                    add_into::<L>(total.add(a)),
-                    dp,
-                    p1,
-                    p2,
-                );
-                let h2 = h.add(dp);
-                min_rl = step::<L>(
-                    cost.add(b),
-                    h2,
-                    min_rl,
-                    h2,
-                    false,
-                    add_into::<L>(total.add(b)),
-                    dp,
-                    p1,
-                    p2,
-                );
+        for q in 0..group {
+            let y = y_start + top - 1 - q;
+            if y >= out_start && y - out_start < out.len() / g.width {
+                let row = &mut out[(y - out_start) * g.width..(y - out_start + 1) * g.width];
+                decide_row::<L>(g, params, ws, q, row);
             }
         }
-        let y = y_start + r;
-        if y >= out_start && y - out_start < out.len() / g.width {
-            let row = &mut out[(y - out_start) * g.width..(y - out_start + 1) * g.width];
-            decide_row::<L>(g, params, ws, row);
+        top -= group;
+    }
+}
+
+/// Rows whose horizontal paths run together (see [`horizontal`]).
+const GROUP: usize = 2;
+
+/// Both horizontal paths (left to right and right to left, interleaved) of
+/// the first `G` rows of the cost and sum buffers, added into the sums:
+/// `2 * G` independent dependency chains per column step, so that one
+/// chain's reduction (`hmin`, then the broadcast) overlaps the others.
+#[inline(always)]
+fn horizontal<L: Lanes, const G: usize>(
+    ws: &mut Workspace,
+    rw: usize,
+    dp: usize,
+    p1: u16,
+    p2: u16,
+) {
+    let plane = rw * dp;
+    ws.horizontal.fill(0);
+    let h = ws.horizontal.as_mut_ptr();
+    let (cost, total) = (ws.cost.as_ptr(), ws.total.as_mut_ptr());
+    let mut mins = [[0u16; 2]; G];
+    for j in 0..rw {
+        let at = [j * dp, (rw - 1 - j) * dp];
+        for (q, min) in mins.iter_mut().enumerate() {
+            for (c, m) in min.iter_mut().enumerate() {
+                let o = q * plane + at[c];
+                // SAFETY: o + dp <= G * plane: cost and total hold GROUP
+                // rows of rw vectors of dp; horizontal holds 2 * GROUP.
+                unsafe {
+                    let hp = h.add((2 * q + c) * dp);
+                    *m = step::<L>(
+                        cost.add(o),
+                        hp,
+                        *m,
+                        hp,
+                        false,
+                        add_into::<L>(total.add(o)),
+                        dp,
+                        p1,
+                        p2,
+                    );
+                }
+            }
         }
     }
 }
 
 /// One path arriving from the previous row (above when going down, below
 /// when going up), direction slot `k` with column offset `dx`: steps every
-/// ROI pixel of the current cost row and hands `emit` the pixel index, the
+/// ROI pixel of cost row `cost_slot` and hands `emit` the pixel index, the
 /// offset in its vector and the costs.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn vertical_path<L: Lanes>(
     ws: &mut Workspace,
+    cost_slot: usize,
     k: usize,
     dx: isize,
     rw: usize,
@@ -392,6 +437,7 @@ fn vertical_path<L: Lanes>(
     let prev_min = &ws.vertical_prev_min[k * (rw + 2)..(k + 1) * (rw + 2)];
     let cur = &mut ws.vertical_cur[span];
     let cur_min = &mut ws.vertical_cur_min[k * (rw + 2)..(k + 1) * (rw + 2)];
+    let cost = &ws.cost[cost_slot * rw * dp..(cost_slot + 1) * rw * dp];
     for i in 0..rw {
         // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
         let from = (i as isize + 1 + dx) as usize;
@@ -399,7 +445,7 @@ fn vertical_path<L: Lanes>(
         // holds rw vectors of dp.
         cur_min[i + 1] = unsafe {
             step::<L>(
-                ws.cost.as_ptr().add(i * dp),
+                cost.as_ptr().add(i * dp),
                 prev.as_ptr().add(from * slot + GUARD),
                 prev_min[from],
                 cur.as_mut_ptr().add((i + 1) * slot + GUARD),
@@ -419,15 +465,32 @@ fn swap_vertical(ws: &mut Workspace) {
     std::mem::swap(&mut ws.vertical_prev_min, &mut ws.vertical_cur_min);
 }
 
+/// Lane indices 0, 1, 2, ...
+static IOTA: [u16; super::simd::MAX_LANES] = {
+    let mut t = [0; super::simd::MAX_LANES];
+    let mut i = 0;
+    while i < t.len() {
+        t[i] = i as u16;
+        i += 1;
+    }
+    t
+};
+
 /// Winner-take-all with uniqueness and subpixel refinement on the complete
-/// sums of one row (`total`), then the left-right check (as OpenCV's SGBM does
+/// sums of one row (row `slot` of `total`), then the left-right check (as OpenCV's SGBM does
 /// it: the right disparity of a column is the best left match landing on
 /// it). Writes one full-width image row.
 #[inline(always)]
-fn decide_row<L: Lanes>(g: &Geometry, params: &StereoParams, ws: &mut Workspace, row: &mut [u16]) {
+fn decide_row<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    ws: &mut Workspace,
+    slot: usize,
+    row: &mut [u16],
+) {
     let (dp, rw, d) = (g.padded(), g.roi_width(), g.count());
     let dmin = i32::from(g.band.dmin);
-    let sum = &ws.total;
+    let sum = &ws.total[slot * rw * dp..(slot + 1) * rw * dp];
     row.fill(INVALID_DISPARITY);
     ws.right_disp.fill(-1);
     ws.right_cost.fill(u16::MAX);
@@ -440,43 +503,56 @@ fn decide_row<L: Lanes>(g: &Geometry, params: &StereoParams, ws: &mut Workspace,
             vmin = L::min(vmin, unsafe { L::load(s.as_ptr().add(k)) });
         }
         let min_cost = L::hmin(vmin);
-        let best = (0..dp / L::N)
-            .map(|k| k * L::N)
+        // The first lane holding the minimum, without a data-dependent
+        // branch: later vectors first, so the lowest index stays.
+        let mut best = 0;
+        for k in (0..dp / L::N).rev().map(|k| k * L::N) {
             // SAFETY: as above.
-            .find_map(|k| {
-                L::first_eq(unsafe { L::load(s.as_ptr().add(k)) }, min_cost).map(|lane| k + lane)
-            })
-            .expect("the minimum is in some lane");
-        if uniqueness > 0 {
-            ws.scratch.copy_from_slice(s);
-            ws.scratch[best.saturating_sub(1)..=(best + 1).min(dp - 1)].fill(u16::MAX);
+            let lane = L::first_eq(unsafe { L::load(s.as_ptr().add(k)) }, min_cost);
+            best = if lane < L::N { k + lane } else { best };
+        }
+        let unique = uniqueness == 0 || {
+            // The smallest cost at least two disparities away from the best:
+            // lanes k + i with lo <= k + i <= hi become u16::MAX (the offset
+            // wraps below lo and stays above hi - lo).
+            let (lo, hi) = (best.saturating_sub(1), best + 1);
+            let (lo_v, span) = (L::splat(lo as u16), L::splat((hi - lo) as u16));
+            // SAFETY: IOTA holds MAX_LANES >= N elements.
+            let index = unsafe { L::load(IOTA.as_ptr()) };
             let mut vsecond = L::splat(u16::MAX);
             for k in (0..dp / L::N).map(|k| k * L::N) {
-                // SAFETY: scratch holds dp elements.
-                vsecond = L::min(vsecond, unsafe { L::load(ws.scratch.as_ptr().add(k)) });
+                // SAFETY: k + N <= dp = s.len().
+                let v = unsafe { L::load(s.as_ptr().add(k)) };
+                let off = L::sub(L::add(index, L::splat(k as u16)), lo_v);
+                vsecond = L::min(vsecond, L::or(v, L::le(off, span)));
             }
             let second = u32::from(L::hmin(vsecond));
-            if second * (100 - uniqueness) < u32::from(min_cost) * 100 {
-                continue;
-            }
-        }
+            second * (100 - uniqueness) >= u32::from(min_cost) * 100
+        };
         let x = g.roi.x0 + i;
         let xr = x - (usize::from(g.band.dmin) + best);
-        if ws.right_cost[xr] > min_cost {
-            ws.right_cost[xr] = min_cost;
-            ws.right_disp[xr] = dmin + best as i32;
-        }
-        let mut d16 = (dmin + best as i32) * 16;
-        if best > 0 && best + 1 < d {
-            let (sp, sn, sc) = (
-                i32::from(s[best - 1]),
-                i32::from(s[best + 1]),
-                i32::from(min_cost),
-            );
-            let denom2 = (sp + sn - 2 * sc).max(1);
-            d16 += ((sp - sn) * 16 + denom2) / (denom2 * 2);
-        }
-        row[x] = d16 as u16;
+        let take = unique && ws.right_cost[xr] > min_cost;
+        ws.right_cost[xr] = if take { min_cost } else { ws.right_cost[xr] };
+        ws.right_disp[xr] = if take {
+            dmin + best as i32
+        } else {
+            ws.right_disp[xr]
+        };
+        // Parabola through the neighbours, where both are real disparities.
+        let (sp, sn, sc) = (
+            i32::from(s[best.saturating_sub(1)]),
+            i32::from(s[(best + 1).min(dp - 1)]),
+            i32::from(min_cost),
+        );
+        let denom2 = (sp + sn - 2 * sc).max(1);
+        let offset = ((sp - sn) * 16 + denom2) / (denom2 * 2);
+        let inner = best > 0 && best + 1 < d;
+        let d16 = (dmin + best as i32) * 16 + if inner { offset } else { 0 };
+        row[x] = if unique {
+            d16 as u16
+        } else {
+            INVALID_DISPARITY
+        };
     }
     if let Some(max_diff) = params.lr_max_diff {
         let max_diff = i32::from(max_diff);

@@ -25,10 +25,7 @@ impl Backend {
     pub fn detect() -> Backend {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f")
-                && std::is_x86_feature_detected!("avx512bw")
-                && std::is_x86_feature_detected!("avx512vpopcntdq")
-            {
+            if Backend::Avx512.is_supported() {
                 return Backend::Avx512;
             }
             if std::is_x86_feature_detected!("avx2") {
@@ -48,7 +45,7 @@ impl Backend {
             Backend::Avx512 => {
                 std::is_x86_feature_detected!("avx512f")
                     && std::is_x86_feature_detected!("avx512bw")
-                    && std::is_x86_feature_detected!("avx512vpopcntdq")
+                    && std::is_x86_feature_detected!("avx512bitalg")
             }
         }
     }
@@ -96,19 +93,24 @@ pub trait Lanes {
     fn add(a: Self::V, b: Self::V) -> Self::V;
     fn sub(a: Self::V, b: Self::V) -> Self::V;
     fn min(a: Self::V, b: Self::V) -> Self::V;
+    fn or(a: Self::V, b: Self::V) -> Self::V;
+    /// All ones where `a <= b` (unsigned), else zero.
+    fn le(a: Self::V, b: Self::V) -> Self::V;
     /// The smallest lane.
     fn hmin(a: Self::V) -> u16;
     /// Lane i takes `cur[i-1]`, lane 0 takes `prev[N-1]`: the value at d-1.
     fn shift_up(prev: Self::V, cur: Self::V) -> Self::V;
     /// Lane i takes `cur[i+1]`, lane N-1 takes `next[0]`: the value at d+1.
     fn shift_down(cur: Self::V, next: Self::V) -> Self::V;
-    /// The first lane equal to `x`.
-    fn first_eq(a: Self::V, x: u16) -> Option<usize>;
-    /// `out[i] = popcount(left ^ right[i])` for `N` lanes.
+    /// The first lane equal to `x`, or `N` if there is none.
+    fn first_eq(a: Self::V, x: u16) -> usize;
+    /// Lane i: `popcount(left ^ right[i])` for 64-bit codes split into four
+    /// planes of 16 bits: `left[b]` holds plane b of the left code in every
+    /// lane, plane b of the right codes starts at `right + b * stride`.
     ///
     /// # Safety
-    /// `right` valid for `N` reads, `out` for `N` writes.
-    unsafe fn hamming(left: u64, right: *const u64, out: *mut u16);
+    /// `right + b * stride` valid for `N` reads, b = 0..4.
+    unsafe fn hamming(left: &[Self::V; 4], right: *const u16, stride: usize) -> Self::V;
 }
 
 /// Portable reference implementation: plain arrays.
@@ -153,6 +155,12 @@ impl Lanes for Scalar {
     fn min(a: Self::V, b: Self::V) -> Self::V {
         std::array::from_fn(|i| a[i].min(b[i]))
     }
+    fn or(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i] | b[i])
+    }
+    fn le(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| if a[i] <= b[i] { u16::MAX } else { 0 })
+    }
     fn hmin(a: Self::V) -> u16 {
         a.into_iter().min().unwrap_or(u16::MAX)
     }
@@ -174,14 +182,19 @@ impl Lanes for Scalar {
             }
         })
     }
-    fn first_eq(a: Self::V, x: u16) -> Option<usize> {
-        a.iter().position(|&v| v == x)
+    fn first_eq(a: Self::V, x: u16) -> usize {
+        a.iter().position(|&v| v == x).unwrap_or(SCALAR_N)
     }
-    unsafe fn hamming(left: u64, right: *const u64, out: *mut u16) {
-        for i in 0..SCALAR_N {
-            // SAFETY: the caller guarantees N elements behind both pointers.
-            unsafe { *out.add(i) = (left ^ *right.add(i)).count_ones() as u16 };
-        }
+    unsafe fn hamming(left: &[Self::V; 4], right: *const u16, stride: usize) -> Self::V {
+        std::array::from_fn(|i| {
+            (0..4)
+                .map(|b| {
+                    // SAFETY: the caller guarantees N elements in each plane.
+                    let r = unsafe { *right.add(b * stride + i) };
+                    (left[b][i] ^ r).count_ones() as u16
+                })
+                .sum()
+        })
     }
 }
 
@@ -253,6 +266,16 @@ mod x86 {
             unsafe { _mm256_min_epu16(a, b) }
         }
         #[inline(always)]
+        fn or(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_or_si256(a, b) }
+        }
+        #[inline(always)]
+        fn le(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_cmpeq_epi16(_mm256_min_epu16(a, b), a) }
+        }
+        #[inline(always)]
         fn hmin(a: __m256i) -> u16 {
             // SAFETY: as for splat.
             unsafe {
@@ -277,49 +300,47 @@ mod x86 {
             }
         }
         #[inline(always)]
-        fn first_eq(a: __m256i, x: u16) -> Option<usize> {
+        fn first_eq(a: __m256i, x: u16) -> usize {
             // SAFETY: as for splat.
             let mask = unsafe {
                 _mm256_movemask_epi8(_mm256_cmpeq_epi16(a, _mm256_set1_epi16(x as i16))) as u32
             };
-            (mask != 0).then(|| mask.trailing_zeros() as usize / 2)
+            // Two mask bits per lane; bit 32 stands for "none".
+            (u64::from(mask) | 1 << 32).trailing_zeros() as usize / 2
         }
         #[inline(always)]
-        unsafe fn hamming(left: u64, right: *const u64, out: *mut u16) {
-            // SAFETY: the caller guarantees 16 elements behind both pointers.
+        unsafe fn hamming(left: &[__m256i; 4], right: *const u16, stride: usize) -> __m256i {
+            // SAFETY: the caller guarantees 16 elements in each plane.
             unsafe {
-                // Nibble-table popcount, then byte sums widened to the
-                // popcount of each 32-bit half, then pairs summed and packed.
+                // Nibble-table popcount per byte, summed over the planes in
+                // bytes (at most 32), then the two bytes of each lane added.
                 let lut = _mm256_setr_epi8(
                     0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2,
                     2, 3, 2, 3, 3, 4,
                 );
                 let nibble = _mm256_set1_epi8(0x0f);
-                let ones8 = _mm256_set1_epi8(1);
-                let ones16 = _mm256_set1_epi16(1);
-                let l = _mm256_set1_epi64x(left as i64);
-                let half = |q: usize| {
-                    let x =
-                        _mm256_xor_si256(_mm256_loadu_si256(right.add(4 * q) as *const __m256i), l);
+                let mut bytes = _mm256_setzero_si256();
+                for (b, l) in left.iter().enumerate() {
+                    let x = _mm256_xor_si256(
+                        _mm256_loadu_si256(right.add(b * stride) as *const __m256i),
+                        *l,
+                    );
                     let lo = _mm256_shuffle_epi8(lut, _mm256_and_si256(x, nibble));
                     let hi =
                         _mm256_shuffle_epi8(lut, _mm256_and_si256(_mm256_srli_epi16(x, 4), nibble));
-                    let bytes = _mm256_add_epi8(lo, hi);
-                    _mm256_madd_epi16(_mm256_maddubs_epi16(bytes, ones8), ones16)
-                };
-                let h01 = _mm256_hadd_epi32(half(0), half(1));
-                let h23 = _mm256_hadd_epi32(half(2), half(3));
-                let packed = _mm256_packus_epi32(h01, h23);
-                let ordered =
-                    _mm256_permutevar8x32_epi32(packed, _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7));
-                _mm256_storeu_si256(out as *mut __m256i, ordered);
+                    bytes = _mm256_add_epi8(bytes, _mm256_add_epi8(lo, hi));
+                }
+                _mm256_add_epi16(
+                    _mm256_and_si256(bytes, _mm256_set1_epi16(0x00ff)),
+                    _mm256_srli_epi16(bytes, 8),
+                )
             }
         }
     }
 
     /// 32 lanes in a 512-bit register. Only called from functions compiled
-    /// with `target_feature(enable = "avx512f,avx512bw,avx512vpopcntdq")`
-    /// after runtime detection.
+    /// with `target_feature(enable = "avx512f,avx512bw,avx512bitalg")` after
+    /// runtime detection.
     pub struct Avx512;
 
     impl Lanes for Avx512 {
@@ -372,6 +393,16 @@ mod x86 {
             unsafe { _mm512_min_epu16(a, b) }
         }
         #[inline(always)]
+        fn or(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_or_si512(a, b) }
+        }
+        #[inline(always)]
+        fn le(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_movm_epi16(_mm512_cmple_epu16_mask(a, b)) }
+        }
+        #[inline(always)]
         fn hmin(a: __m512i) -> u16 {
             // SAFETY: as for splat.
             unsafe {
@@ -409,22 +440,25 @@ mod x86 {
             }
         }
         #[inline(always)]
-        fn first_eq(a: __m512i, x: u16) -> Option<usize> {
+        fn first_eq(a: __m512i, x: u16) -> usize {
             // SAFETY: as for splat.
             let mask = unsafe { _mm512_cmpeq_epi16_mask(a, _mm512_set1_epi16(x as i16)) };
-            (mask != 0).then(|| mask.trailing_zeros() as usize)
+            (u64::from(mask) | 1 << 32).trailing_zeros() as usize
         }
         #[inline(always)]
-        unsafe fn hamming(left: u64, right: *const u64, out: *mut u16) {
-            // SAFETY: the caller guarantees 32 elements behind both pointers.
+        unsafe fn hamming(left: &[__m512i; 4], right: *const u16, stride: usize) -> __m512i {
+            // SAFETY: the caller guarantees 32 elements in each plane.
             unsafe {
-                let l = _mm512_set1_epi64(left as i64);
-                for q in 0..4 {
-                    let x =
-                        _mm512_xor_si512(_mm512_loadu_si512(right.add(8 * q) as *const __m512i), l);
-                    let counts = _mm512_cvtepi64_epi16(_mm512_popcnt_epi64(x));
-                    _mm_storeu_si128(out.add(8 * q) as *mut __m128i, counts);
-                }
+                let plane = |b: usize| {
+                    _mm512_popcnt_epi16(_mm512_xor_si512(
+                        _mm512_loadu_si512(right.add(b * stride) as *const __m512i),
+                        left[b],
+                    ))
+                };
+                _mm512_add_epi16(
+                    _mm512_add_epi16(plane(0), plane(1)),
+                    _mm512_add_epi16(plane(2), plane(3)),
+                )
             }
         }
     }

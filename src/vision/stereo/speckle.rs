@@ -8,8 +8,9 @@ pub struct SpeckleFilter {
     width: usize,
     height: usize,
     visited: Vec<bool>,
-    stack: Vec<u32>,
-    region: Vec<u32>,
+    /// The region being grown, in the order found (a breadth-first queue):
+    /// pixel index and column.
+    region: Vec<(u32, u32)>,
 }
 
 impl SpeckleFilter {
@@ -18,7 +19,6 @@ impl SpeckleFilter {
             width,
             height,
             visited: vec![false; width * height],
-            stack: Vec::with_capacity(width * height),
             region: Vec::with_capacity(width * height),
         }
     }
@@ -37,42 +37,41 @@ impl SpeckleFilter {
             return;
         }
         self.visited.fill(false);
+        let (visited, region) = (&mut self.visited, &mut self.region);
         for start in 0..w * h {
-            if self.visited[start] || disp[start] == INVALID_DISPARITY {
+            if visited[start] || disp[start] == INVALID_DISPARITY {
                 continue;
             }
-            self.visited[start] = true;
-            self.stack.clear();
-            self.region.clear();
-            self.stack.push(start as u32);
-            while let Some(p) = self.stack.pop() {
-                self.region.push(p);
-                let p = p as usize;
-                let (x, y) = (p % w, p / w);
+            visited[start] = true;
+            region.clear();
+            region.push((start as u32, (start % w) as u32));
+            let mut next = 0;
+            while let Some(&(p, x)) = region.get(next) {
+                next += 1;
+                let (p, x) = (p as usize, x as usize);
                 let here = disp[p];
-                let mut visit = |q: usize, stack: &mut Vec<u32>| {
+                let mut visit = |q: usize, qx: usize| {
                     let dq = disp[q];
-                    if !self.visited[q] && dq != INVALID_DISPARITY && dq.abs_diff(here) <= max_diff
-                    {
-                        self.visited[q] = true;
-                        stack.push(q as u32);
+                    if !visited[q] && dq != INVALID_DISPARITY && dq.abs_diff(here) <= max_diff {
+                        visited[q] = true;
+                        region.push((q as u32, qx as u32));
                     }
                 };
                 if x > 0 {
-                    visit(p - 1, &mut self.stack);
+                    visit(p - 1, x - 1);
                 }
                 if x + 1 < w {
-                    visit(p + 1, &mut self.stack);
+                    visit(p + 1, x + 1);
                 }
-                if y > 0 {
-                    visit(p - w, &mut self.stack);
+                if p >= w {
+                    visit(p - w, x);
                 }
-                if y + 1 < h {
-                    visit(p + w, &mut self.stack);
+                if p + w < w * h {
+                    visit(p + w, x);
                 }
             }
-            if self.region.len() < max_size {
-                for &p in &self.region {
+            if region.len() < max_size {
+                for &(p, _) in region.iter() {
                     disp[p as usize] = INVALID_DISPARITY;
                 }
             }

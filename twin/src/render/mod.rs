@@ -31,7 +31,7 @@ use serde::Deserialize;
 use crate::scene::geometry::OrientedBox;
 use crate::world::{Defect, Place, World};
 use solid::{Face, Material, Solid, CHIP_FACE};
-use texture::{hash3, unit, Lattice};
+use texture::{hash3, unit, Lanes, Lattice, LANES};
 
 /// A point light, placed relative to the bin centre on the stage (mm).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -259,6 +259,8 @@ impl Renderer {
             visible: vec![0; world.cubes.len()],
             footprint: vec![0; world.cubes.len()],
         };
+        // Each rayon job keeps its coverage counts and row buffers.
+        let start = || (zero(), RowScratch::default());
         let coverage = match truth {
             Some(t) => {
                 assert_eq!(t.depth.len(), w * h, "truth buffers must be width x height");
@@ -268,21 +270,25 @@ impl Renderer {
                     .zip(t.instance.par_chunks_mut(w))
                     .zip(t.top_face.par_chunks_mut(w))
                     .enumerate()
-                    .map(|(y, (((img, depth), inst), top))| {
-                        let mut cov = zero();
-                        view.row(y, img, Some(RowTruth { depth, inst, top }), &mut cov);
-                        cov
-                    })
+                    .fold(
+                        start,
+                        |(mut cov, mut scratch), (y, (((img, depth), inst), top))| {
+                            let truth = Some(RowTruth { depth, inst, top });
+                            view.row(y, img, truth, &mut cov, &mut scratch);
+                            (cov, scratch)
+                        },
+                    )
+                    .map(|(cov, _)| cov)
                     .reduce(zero, Coverage::merge)
             }
             None => image
                 .par_chunks_mut(w)
                 .enumerate()
-                .map(|(y, img)| {
-                    let mut cov = zero();
-                    view.row(y, img, None, &mut cov);
-                    cov
+                .fold(start, |(mut cov, mut scratch), (y, img)| {
+                    view.row(y, img, None, &mut cov, &mut scratch);
+                    (cov, scratch)
                 })
+                .map(|(cov, _)| cov)
                 .reduce(zero, Coverage::merge),
         };
         if self.config.blur_px > 0.0 {
@@ -300,14 +306,77 @@ fn pixel_rays(cam: &Camera) -> Vec<Vector3<f32>> {
     let (w, h) = (cam.width as usize, cam.height as usize);
     (0..w * h)
         .into_par_iter()
-        .map(|i| cam.ray(Point2::new((i % w) as f64, (i / w) as f64)).cast())
+        .map(|i| pixel_ray(cam, Point2::new((i % w) as f64, (i / w) as f64)))
         .collect()
 }
+
+/// Exactly [`Camera::ray`] (the test `pixel_rays_are_the_calibration_rays`
+/// holds it to that), but its fixed-point iteration stops once a step
+/// leaves the point unchanged, bit for bit: every further step would too.
+/// Most pixels get there in about half of the 20 steps.
+fn pixel_ray(cam: &Camera, pixel: Point2<f64>) -> Vector3<f32> {
+    let i = &cam.intrinsics;
+    let pd = Point2::new((pixel.x - i.cx) / i.fx, (pixel.y - i.cy) / i.fy);
+    let mut p = pd;
+    for _ in 0..CALIB_UNDISTORT_STEPS {
+        let d = cam.distortion.apply(p);
+        let next = Point2::new(p.x + (pd.x - d.x), p.y + (pd.y - d.y));
+        let same = next.x.to_bits() == p.x.to_bits() && next.y.to_bits() == p.y.to_bits();
+        p = next;
+        if same {
+            break;
+        }
+    }
+    Vector3::new(p.x, p.y, 1.0).cast()
+}
+
+/// The number of steps of `calib::Distortion::remove`.
+const CALIB_UNDISTORT_STEPS: usize = 20;
 
 struct RowTruth<'a> {
     depth: &'a mut [f32],
     inst: &'a mut [u16],
     top: &'a mut [u16],
+}
+
+/// The buffers of one row, kept from row to row.
+#[derive(Default)]
+struct RowScratch {
+    /// Solids whose pixel rectangle spans the row.
+    candidates: Vec<usize>,
+    /// The row's pixels that show the bin floor, and those that show the
+    /// table around the bin: shaded [`LANES`] at a time once the row's rays
+    /// have been cast.
+    floor: StagePoints,
+    table: StagePoints,
+}
+
+/// Pixels of a row that show the stage plane, with the points they show.
+#[derive(Default)]
+struct StagePoints {
+    x: Vec<usize>,
+    p: [Vec<f32>; 3],
+}
+
+impl StagePoints {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.p.iter_mut().for_each(Vec::clear);
+    }
+
+    fn push(&mut self, x: usize, p: &Vector3<f32>) {
+        self.x.push(x);
+        for (c, v) in self.p.iter_mut().zip(p.iter()) {
+            c.push(*v);
+        }
+    }
+
+    /// Coordinate `c` of points `start..start + LANES`, the last point
+    /// repeated past the end.
+    fn lanes(&self, c: usize, start: usize) -> Lanes {
+        let v = &self.p[c];
+        std::array::from_fn(|k| v[(start + k).min(v.len() - 1)])
+    }
 }
 
 /// What the shader needs to know about a cube.
@@ -328,6 +397,8 @@ struct View<'a> {
     rot: Matrix3<f32>,
     origin: Vector3<f32>,
     solids: Vec<Solid>,
+    /// The camera centre in each solid's local frame.
+    local_origins: Vec<Vector3<f32>>,
     /// Pixel rectangle [x0, x1) x [y0, y1) of each solid.
     rects: Vec<[i32; 4]>,
     looks: Vec<Option<CubeLook>>,
@@ -352,6 +423,8 @@ struct LightView {
 /// any further ones are always tested) for every cell of the stage plane.
 struct ShadowGrid {
     origin: [f32; 2],
+    /// `origin + size * SHADOW_CELL_MM`: the far corner.
+    end: [f32; 2],
     size: [usize; 2],
     cells: Vec<u64>,
     /// Solids tested wherever the point is: unbounded shadows and any
@@ -381,6 +454,7 @@ impl ShadowGrid {
         };
         let mut grid = ShadowGrid {
             origin: lo,
+            end: [0, 1].map(|a| lo[a] + size[a] as f32 * SHADOW_CELL_MM),
             size,
             cells: vec![0; size[0] * size[1]],
             always: 0,
@@ -412,16 +486,18 @@ impl ShadowGrid {
 
     /// The solids whose shadow may cover (x, y).
     fn candidates(&self, x: f32, y: f32) -> u64 {
-        let inside = self.size[0] > 0
-            && x >= self.origin[0]
-            && y >= self.origin[1]
-            && x < self.origin[0] + self.size[0] as f32 * SHADOW_CELL_MM
-            && y < self.origin[1] + self.size[1] as f32 * SHADOW_CELL_MM;
+        // An empty grid has origin f32::MAX and nothing is inside it.
+        let inside =
+            x >= self.origin[0] && y >= self.origin[1] && x < self.end[0] && y < self.end[1];
         if !inside {
             return self.always;
         }
-        let (cx, cy) = self.cell(x, y);
-        self.cells[cy * self.size[0] + cx] | self.always
+        // Inside, the offsets are >= 0 and below 4097 cells: u32 is exact
+        // and cheaper than usize.
+        let c = |v: f32, a: usize| {
+            (((v - self.origin[a]) / SHADOW_CELL_MM) as u32 as usize).min(self.size[a] - 1)
+        };
+        self.cells[c(y, 1) * self.size[0] + c(x, 0)] | self.always
     }
 }
 
@@ -501,11 +577,13 @@ impl<'a> View<'a> {
                 }
             })
             .collect();
+        let origin: Vector3<f32> = pose.translation.vector.cast();
         View {
             rays: &r.rays[eye as usize],
             width: cam.width as usize,
             rot: pose.rotation.to_rotation_matrix().into_inner().cast(),
-            origin: pose.translation.vector.cast(),
+            origin,
+            local_origins: solids.iter().map(|s| s.to_local(&origin)).collect(),
             solids,
             rects,
             looks,
@@ -517,22 +595,38 @@ impl<'a> View<'a> {
         }
     }
 
-    fn row(&self, y: usize, img: &mut [u8], mut truth: Option<RowTruth>, cov: &mut Coverage) {
+    fn row(
+        &self,
+        y: usize,
+        img: &mut [u8],
+        mut truth: Option<RowTruth>,
+        cov: &mut Coverage,
+        scratch: &mut RowScratch,
+    ) {
         let yi = y as i32;
-        let candidates: Vec<usize> = (0..self.solids.len())
-            .filter(|&i| self.rects[i][2] <= yi && yi < self.rects[i][3])
-            .collect();
+        let RowScratch {
+            candidates,
+            floor,
+            table,
+        } = scratch;
+        candidates.clear();
+        candidates.extend(
+            (0..self.solids.len()).filter(|&i| self.rects[i][2] <= yi && yi < self.rects[i][3]),
+        );
+        floor.clear();
+        table.clear();
         let rays = &self.rays[y * self.width..(y + 1) * self.width];
         for (x, ray) in rays.iter().enumerate() {
             let xi = x as i32;
             let d = self.rot * ray;
             let mut best: Option<(usize, solid::Hit)> = None;
-            for &i in &candidates {
+            for &i in candidates.iter() {
                 let r = &self.rects[i];
                 if xi < r[0] || xi >= r[1] {
                     continue;
                 }
-                if let Some(hit) = self.solids[i].hit(&self.origin, &d, 0.0) {
+                let s = &self.solids[i];
+                if let Some(hit) = s.hit_local(&self.local_origins[i], &(s.rot_t * d), 0.0) {
                     if let Material::Cube { index } = self.solids[i].material {
                         cov.footprint[index] += 1;
                     }
@@ -546,31 +640,47 @@ impl<'a> View<'a> {
             } else {
                 f32::INFINITY
             };
-            let (radiance, depth, id, top) = match best {
+            let (depth, id, top) = match best {
                 Some((i, hit)) if hit.t < stage_t => {
                     let p = self.origin + d * hit.t;
                     let (radiance, id, top) = self.shade_solid(i, hit.face, &p);
                     if let Material::Cube { index } = self.solids[i].material {
                         cov.visible[index] += 1;
                     }
-                    (radiance, hit.t, id, top)
+                    img[x] = self.level(radiance);
+                    (hit.t, id, top)
                 }
                 _ if stage_t.is_finite() => {
                     let p = self.origin + d * stage_t;
-                    (self.shade_stage(&p), stage_t, 0, false)
+                    let on_floor = p.x >= self.bin_min[0]
+                        && p.x <= self.bin_max[0]
+                        && p.y >= self.bin_min[1]
+                        && p.y <= self.bin_max[1];
+                    if on_floor { &mut *floor } else { &mut *table }.push(x, &p);
+                    (stage_t, 0, false)
                 }
-                _ => (0.0, f32::INFINITY, 0, false),
+                _ => {
+                    img[x] = self.level(0.0);
+                    (f32::INFINITY, 0, false)
+                }
             };
-            img[x] = (self.config.exposure * radiance)
-                .clamp(0.0, 1.0)
-                .sqrt()
-                .mul_add(255.0, 0.5) as u8;
             if let Some(t) = truth.as_mut() {
                 t.depth[x] = depth;
                 t.inst[x] = id;
                 t.top[x] = if top { id } else { 0 };
             }
         }
+        self.shade_stage(floor, true, img);
+        self.shade_stage(table, false, img);
+    }
+
+    /// The 8-bit level of a radiance: exposure, clipping, a gamma of 2.
+    fn level(&self, radiance: f32) -> u8 {
+        let v = (self.config.exposure * radiance).clamp(0.0, 1.0).sqrt();
+        // v * 255 + 0.5 is exact in f64 (v has 24 significant bits), so
+        // rounding it to f32 once is `v.mul_add(255.0, 0.5)`, without the
+        // library call that an FMA is on baseline x86-64.
+        (f64::from(v) * 255.0 + 0.5) as f32 as u8
     }
 
     /// Radiance, cube id (0 for walls and arm) and whether it is a top face.
@@ -598,25 +708,80 @@ impl<'a> View<'a> {
         (albedo * self.irradiance(p, &n, Some(i)), id, top)
     }
 
-    fn shade_stage(&self, p: &Vector3<f32>) -> f32 {
-        let inside = p.x >= self.bin_min[0]
-            && p.x <= self.bin_max[0]
-            && p.y >= self.bin_min[1]
-            && p.y <= self.bin_max[1];
+    /// Shade stage points [`LANES`] at a time into their pixels: the bin
+    /// floor (`floor`) or the table around the bin.
+    fn shade_stage(&self, points: &StagePoints, floor: bool, img: &mut [u8]) {
         let c = self.config.texture_contrast;
         let tex = &self.lattice;
-        let albedo = if inside {
-            // Moulded plastic: a faint mottle and a fine grain.
-            let grain = tex.noise(p.x * 3.0 + 101.0, p.y * 3.0 + 33.0) - 0.5;
-            self.config.bin_albedo
-                * (1.0 + c * tex.mottle(p.x * 0.15 + 5.0, p.y * 0.15 + 9.0) + 0.3 * c * grain)
-        } else {
-            // A wooden table: streaks along x, knots across.
-            let streak = tex.mottle(p.x * 0.02 + 150.0, p.y * 0.6);
-            self.config.stage_albedo
-                * (1.0 + c * (1.5 * streak + 0.5 * tex.mottle(p.x * 0.1, p.y * 0.1 + 60.0)))
-        };
-        albedo * self.irradiance(p, &Vector3::z(), None)
+        let lanes = |f: &dyn Fn(usize) -> f32| -> Lanes { std::array::from_fn(f) };
+        for start in (0..points.x.len()).step_by(LANES) {
+            let (px, py, pz) = (
+                points.lanes(0, start),
+                points.lanes(1, start),
+                points.lanes(2, start),
+            );
+            let albedo = if floor {
+                // Moulded plastic: a faint mottle and a fine grain.
+                let grain =
+                    tex.noise_lanes(&px.map(|x| x * 3.0 + 101.0), &py.map(|y| y * 3.0 + 33.0));
+                let m = tex.mottle_lanes(&px.map(|x| x * 0.15 + 5.0), &py.map(|y| y * 0.15 + 9.0));
+                lanes(&|k| self.config.bin_albedo * (1.0 + c * m[k] + 0.3 * c * (grain[k] - 0.5)))
+            } else {
+                // A wooden table: streaks along x, knots across.
+                let streak = tex.mottle_lanes(&px.map(|x| x * 0.02 + 150.0), &py.map(|y| y * 0.6));
+                let knots = tex.mottle_lanes(&px.map(|x| x * 0.1), &py.map(|y| y * 0.1 + 60.0));
+                lanes(&|k| {
+                    self.config.stage_albedo * (1.0 + c * (1.5 * streak[k] + 0.5 * knots[k]))
+                })
+            };
+            let e = self.stage_irradiance(&px, &py, &pz);
+            for (k, &x) in points.x[start..].iter().take(LANES).enumerate() {
+                img[x] = self.level(albedo[k] * e[k]);
+            }
+        }
+    }
+
+    /// [`View::irradiance`] of stage points (normal +z, on no solid), lane
+    /// by lane with the same arithmetic; a shadow ray is only cast where
+    /// the shadow grid names a solid.
+    fn stage_irradiance(&self, px: &Lanes, py: &Lanes, pz: &Lanes) -> Lanes {
+        let mut e = [self.config.ambient * (0.6 + 0.4 * 1.0f32); LANES];
+        for light in &self.lights {
+            let l = light.pos;
+            let (tx, ty, tz): (Lanes, Lanes, Lanes) = (
+                std::array::from_fn(|k| l.x - px[k]),
+                std::array::from_fn(|k| l.y - py[k]),
+                std::array::from_fn(|k| l.z - pz[k]),
+            );
+            let dist2: Lanes =
+                std::array::from_fn(|k| tx[k] * tx[k] + ty[k] * ty[k] + tz[k] * tz[k]);
+            // n . to_light with n = +z is (0 + 0) + tz: tz, or a zero of either
+            // sign where tz is zero, which is not lit either way.
+            let cos: Lanes = std::array::from_fn(|k| tz[k] / dist2[k].sqrt());
+            let s: Lanes = std::array::from_fn(|k| l.z / (l.z - pz[k]).max(1e-3));
+            let (qx, qy): (Lanes, Lanes) = (
+                std::array::from_fn(|k| l.x - tx[k] * s[k]),
+                std::array::from_fn(|k| l.y - ty[k] * s[k]),
+            );
+            for k in 0..LANES {
+                if cos[k] <= 0.0 {
+                    continue;
+                }
+                let bits = light.grid.candidates(qx[k], qy[k]);
+                if (bits != 0 || light.grid.overflow)
+                    && self.shadowed(
+                        &Vector3::new(px[k], py[k], pz[k]),
+                        &Vector3::new(tx[k], ty[k], tz[k]),
+                        light,
+                        None,
+                    )
+                {
+                    continue;
+                }
+                e[k] += light.power * cos[k] / dist2[k];
+            }
+        }
+        e
     }
 
     /// Light arriving at `p` with normal `n`; `own` is the solid it lies on.
@@ -644,6 +809,10 @@ impl<'a> View<'a> {
         // The line from the light through p meets the stage at q.
         let s = light.pos.z / (light.pos.z - p.z).max(1e-3);
         let q = light.pos - to_light * s;
+        let mut bits = light.grid.candidates(q.x, q.y);
+        if bits == 0 && !light.grid.overflow {
+            return false;
+        }
         let origin = p + to_light * 1e-4;
         let blocks = |i: usize| {
             let r = &light.shadow_rects[i];
@@ -656,7 +825,6 @@ impl<'a> View<'a> {
                     .hit(&origin, to_light, 0.0)
                     .is_some_and(|h| h.t < 1.0)
         };
-        let mut bits = light.grid.candidates(q.x, q.y);
         while bits != 0 {
             let i = bits.trailing_zeros() as usize;
             if blocks(i) {
@@ -767,7 +935,10 @@ fn shadow_rect(s: &Solid, light: &Vector3<f32>) -> [f32; 4] {
     [r[0] - 0.01, r[1] + 0.01, r[2] - 0.01, r[3] + 0.01]
 }
 
-/// Separable Gaussian blur in place, rows then columns.
+/// Separable Gaussian blur in place, rows then columns, the image's
+/// border pixels repeated outwards. Each output is the sum of its taps in
+/// kernel order, computed for a whole row at a time (so that the compiler
+/// vectorises it).
 fn blur(image: &mut [u8], w: usize, sigma: f32) {
     let radius = (2.5 * sigma).ceil() as isize;
     let kernel: Vec<f32> = (-radius..=radius)
@@ -775,50 +946,72 @@ fn blur(image: &mut [u8], w: usize, sigma: f32) {
         .collect();
     let sum: f32 = kernel.iter().sum();
     let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
+    let r = radius as usize;
     let h = image.len() / w;
     let mut tmp = vec![0f32; image.len()];
     tmp.par_chunks_mut(w)
         .zip(image.par_chunks(w))
-        .for_each(|(out, row)| {
-            for (x, o) in out.iter_mut().enumerate() {
-                *o = kernel
-                    .iter()
-                    .enumerate()
-                    .map(|(k, wt)| {
-                        let xs =
-                            (x as isize + k as isize - radius).clamp(0, w as isize - 1) as usize;
-                        wt * f32::from(row[xs])
-                    })
-                    .sum();
+        .for_each_init(
+            || vec![0f32; w + 2 * r],
+            |padded, (out, row)| {
+                for (x, p) in padded.iter_mut().enumerate() {
+                    *p = f32::from(row[x.saturating_sub(r).min(w - 1)]);
+                }
+                weighted_sum(out, &kernel, |k| &padded[k..k + w]);
+            },
+        );
+    image.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![0f32; w],
+        |acc, (y, row)| {
+            weighted_sum(acc, &kernel, |k| {
+                let ys = (y + k).saturating_sub(r).min(h - 1);
+                &tmp[ys * w..(ys + 1) * w]
+            });
+            for (o, v) in row.iter_mut().zip(acc.iter()) {
+                *o = (v + 0.5) as u8;
             }
-        });
-    image.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            let v: f32 = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, wt)| {
-                    let ys = (y as isize + k as isize - radius).clamp(0, h as isize - 1) as usize;
-                    wt * tmp[ys * w + x]
-                })
-                .sum();
-            *o = (v + 0.5) as u8;
+        },
+    );
+}
+
+/// `out[x] = sum over k of kernel[k] * tap(k)[x]`, added in order of k.
+fn weighted_sum<'a>(out: &mut [f32], kernel: &[f32], tap: impl Fn(usize) -> &'a [f32]) {
+    for (k, &wt) in kernel.iter().enumerate() {
+        let src = &tap(k)[..out.len()];
+        if k == 0 {
+            for (o, &v) in out.iter_mut().zip(src) {
+                *o = wt * v;
+            }
+        } else {
+            for (o, &v) in out.iter_mut().zip(src) {
+                *o += wt * v;
+            }
         }
-    });
+    }
 }
 
 /// Read noise plus shot noise, approximately Gaussian (a sum of three
 /// uniform variates), different for every pixel, eye and seed.
 fn add_noise(image: &mut [u8], w: usize, sigma: f32, seed: u64, eye: Eye) {
     let s = (seed as u32) ^ ((seed >> 32) as u32).rotate_left(7) ^ (eye as u32 * 0x6a09_e667);
+    // The noise's standard deviation at each grey level.
+    let sd: [f32; 256] =
+        std::array::from_fn(|level| sigma * (0.4 + 0.6 * level as f32 / 128.0).sqrt());
     image.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, v) in row.iter_mut().enumerate() {
             // Three 10-bit uniforms from one hash.
             let h = hash3(x as u32, y as u32, s);
             let g = ((h & 1023) + ((h >> 10) & 1023) + ((h >> 20) & 1023)) as f32 / 1024.0 - 1.5;
-            let level = f32::from(*v);
-            let sd = sigma * (0.4 + 0.6 * level / 128.0).sqrt();
-            *v = (level + 2.0 * g * sd).round().clamp(0.0, 255.0) as u8;
+            *v = round_to_u8(f32::from(*v) + 2.0 * g * sd[usize::from(*v)]);
         }
     });
+}
+
+/// `v.round().clamp(0.0, 255.0) as u8` (rounding half away from zero) for
+/// |v| < 2^23, without the library call that `round` is on baseline x86-64.
+fn round_to_u8(v: f32) -> u8 {
+    let t = v as i32;
+    // v - t is exact: both lie within one binade of v or t is 0.
+    let r = t + i32::from(v - t as f32 >= 0.5);
+    r.clamp(0, 255) as u8
 }

@@ -77,8 +77,14 @@ impl Solid {
 
     /// First entry of the ray `o + t d`, t > `t_min`, into the solid.
     pub fn hit(&self, o: &Vector3<f32>, d: &Vector3<f32>, t_min: f32) -> Option<Hit> {
-        let lo = self.rot_t * (o - self.centre);
-        let ld = self.rot_t * d;
+        self.hit_local(&self.to_local(o), &(self.rot_t * d), t_min)
+    }
+
+    /// [`Solid::hit`] for a ray already in local coordinates: origin `lo`
+    /// (as [`Solid::to_local`] gives it) and direction `ld` (`rot_t * d`).
+    /// Primary rays share their origin, so a view computes `lo` once.
+    pub fn hit_local(&self, lo: &Vector3<f32>, ld: &Vector3<f32>, t_min: f32) -> Option<Hit> {
+        let (lo, ld) = (*lo, *ld);
         let (mut t_in, mut t_out, mut face) = (f32::NEG_INFINITY, f32::INFINITY, 0u8);
         for i in 0..3 {
             let inv = 1.0 / ld[i];
