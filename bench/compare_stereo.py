@@ -13,7 +13,7 @@ The default pair is Middlebury Motorcycle as shipped in scikit-image
 skimage/data/motorcycle_disp.npz).
 
 Usage:
-  cargo build --release
+  cargo build --release --workspace --bins
   $PYTHON bench/compare_stereo.py [--pickcell target/release/pickcell] [--runs 10]
 Requirements: bench/requirements.txt.
 """
@@ -63,14 +63,17 @@ def score(disp, gt, roi):
 
 
 def time_runs(fn, runs):
+    """Output, best and median wall ms, median process CPU ms."""
     fn()
-    ms = []
+    ms, cpu = [], []
     for _ in range(runs):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
         ms.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.process_time() - c) * 1e3)
     ms.sort()
-    return out, ms[0], ms[len(ms) // 2]
+    cpu.sort()
+    return out, ms[0], ms[len(ms) // 2], cpu[len(cpu) // 2]
 
 
 def opencv(left, right, band, mode, runs):
@@ -81,10 +84,10 @@ def opencv(left, right, band, mode, runs):
         P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1,
         preFilterCap=63, uniquenessRatio=10, speckleWindowSize=100,
         speckleRange=2, mode=mode)
-    raw, best, median = time_runs(lambda: sgbm.compute(left, right), runs)
+    raw, best, median, cpu = time_runs(lambda: sgbm.compute(left, right), runs)
     disp = raw.astype(np.float32) / 16.0
     disp[raw < dmin * 16] = np.inf
-    return disp, best, median
+    return disp, best, median, cpu
 
 
 def main():
@@ -116,21 +119,24 @@ def main():
     s = score(ours, gt, roi)
     for t in report["timings"]:
         results.append({"method": f"pickcell census+SGM 4 paths ({report['backend']})",
-                        "threads": t["threads"], "best_ms": t["best_ms"], "median_ms": t["median_ms"], **s})
+                        "threads": t["threads"], "best_ms": t["best_ms"], "median_ms": t["median_ms"],
+                        "cpu_ms": t.get("cpu_median_ms", float("nan")), **s})
     for name, mode in (("OpenCV SGBM", cv2.STEREO_SGBM_MODE_SGBM), ("OpenCV SGBM_3WAY", cv2.STEREO_SGBM_MODE_SGBM_3WAY)):
-        disp, best, median = opencv(left, right, band, mode, args.runs)
-        results.append({"method": name, "threads": 1, "best_ms": best, "median_ms": median, **score(disp, gt, roi)})
+        disp, best, median, cpu = opencv(left, right, band, mode, args.runs)
+        results.append({"method": name, "threads": 1, "best_ms": best, "median_ms": median, "cpu_ms": cpu,
+                        **score(disp, gt, roi)})
 
     print(f"Middlebury Motorcycle (scikit-image, {w}x{h}), band [{band[0]}, {band[1]}), "
           f"ROI x {roi[0]}..{roi[2]}, y {roi[1]}..{roi[3]}, best/median of {args.runs} runs")
-    print("| method | threads | best ms | median ms | bad>1px | bad>2px | density |")
-    print("|---|---|---|---|---|---|---|")
+    print("| method | threads | best ms | median ms | CPU median ms | bad>1px | bad>2px | density |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['method']} | {r['threads']} | {r['best_ms']:.1f} | {r['median_ms']:.1f} | "
+        print(f"| {r['method']} | {r['threads']} | {r['best_ms']:.1f} | {r['median_ms']:.1f} | {r['cpu_ms']:.1f} | "
               f"{100 * r['bad1']:.1f} % | {100 * r['bad2']:.1f} % | {100 * r['density']:.1f} % |")
     three_way = next(r for r in results if r["method"] == "OpenCV SGBM_3WAY")
     ours1 = next(r for r in results if r["method"].startswith("pickcell") and r["threads"] == 1)
-    print(f"speed-up over SGBM_3WAY, one thread each (median): {three_way['median_ms'] / ours1['median_ms']:.1f}x")
+    print(f"speed-up over SGBM_3WAY, one thread each: {three_way['median_ms'] / ours1['median_ms']:.2f}x "
+          f"(median wall), {three_way['cpu_ms'] / ours1['cpu_ms']:.2f}x (median CPU time, steadier under load)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"pair": "motorcycle", "band": band, "roi": roi, "results": results}, f, indent=1)

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use calib::StereoRig;
 
-use crate::config::{Config, EndEffector};
+use crate::config::{Config, EndEffector, StereoResolution};
 use crate::plan::contacts::{GripperParams, SuctionParams};
 use crate::plan::select::{self, Status, Why};
 use crate::plan::{Plan, PlanError, PlanParams, Planner, Tool};
@@ -29,7 +29,7 @@ use crate::vision::rectify::{
     Rectification, RectifyError, RemapTable, WorkingVolume, DEFAULT_ALPHA,
 };
 use crate::vision::segment::{SegmentConfig, SegmentError, Segmenter};
-use crate::vision::stereo::{StereoError, StereoMatcher, StereoParams};
+use crate::vision::stereo::{Resolution, StereoError, StereoMatcher, StereoParams};
 
 /// Pixels of margin around the working volume's projection and band.
 const VOLUME_MARGIN_PX: f64 = 8.0;
@@ -125,6 +125,10 @@ impl PerceptionSettings {
                 p2: config.stereo.p2,
                 uniqueness_percent: config.stereo.uniqueness,
                 threads: 2,
+                resolution: match config.stereo.resolution {
+                    StereoResolution::Full => Resolution::Full,
+                    StereoResolution::Half => Resolution::Half,
+                },
                 ..StereoParams::default()
             },
             segment: SegmentConfig {

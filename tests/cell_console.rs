@@ -36,6 +36,7 @@ impl Process {
             std::thread::sleep(Duration::from_millis(20));
         }
         let _ = child.kill();
+        let _ = child.wait();
         panic!("pid {pid:?} did not stop on SIGTERM within 60 s");
     }
 }
@@ -126,7 +127,8 @@ impl Terminal {
         let deadline = Instant::now() + timeout;
         loop {
             self.send("status");
-            let text = self.expect("production log:", ANSWER);
+            let mut text = self.expect("production log:", ANSWER);
+            text.push_str(&self.expect("\r\n", ANSWER));
             if text.contains(&format!("state: {state}")) {
                 return text;
             }
@@ -241,8 +243,8 @@ fn a_technician_logs_in_asks_status_pauses_and_resumes() {
     ));
 
     term.expect("pickcell> ", START);
-    // Homed and held: Idle until the technician resumes.
-    let status = term.wait_for_state("Idle", START);
+    // Homed and held (--hold): Paused until the technician resumes.
+    let status = term.wait_for_state("Paused", START);
     assert!(status.contains("this run: 0 picked"), "{status}");
 
     term.send("resume");
@@ -261,20 +263,25 @@ fn a_technician_logs_in_asks_status_pauses_and_resumes() {
     term.send("resume");
     term.expect("ok: resuming\r\n", ANSWER);
     let state = term.expect("\r\n", ANSWER);
-    assert!(
-        state.starts_with("state: Homing"),
-        "resume homes first: {state:?}"
-    );
+    assert_eq!(state.trim_end(), "state: Capture", "picking");
 
-    // The pause waits for the safe point (homed, or parked after a pick).
+    // A pause during a pick waits for its safe point (parked).
     term.send("pause");
-    term.expect("ok: pausing at the next safe point", ANSWER);
+    term.expect("ok: pausing at the next safe point\r\n", ANSWER);
+    let state = term.expect("\r\n", ANSWER);
+    assert!(
+        state.starts_with("state: Paused") || state.contains("(pausing at the next safe point)"),
+        "{state:?}"
+    );
     term.wait_for_state("Paused", START);
 
     term.send("resume");
     term.expect("ok: resuming\r\n", ANSWER);
     let state = term.expect("\r\n", ANSWER);
-    assert_eq!(state.trim_end(), "state: Capture", "picking again");
+    assert!(
+        ["state: Capture", "state: Verify"].contains(&state.trim_end()),
+        "picking again: {state:?}"
+    );
 
     term.send("hmoe");
     term.expect(

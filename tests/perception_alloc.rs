@@ -2,16 +2,24 @@
 //! twin render allocates nothing but what tract's inference allocates:
 //! every buffer of ours is sized at start-up or on the first frames.
 //!
-//! tract's `SimplePlan` run allocates each op's output tensor and its
-//! convolution patch tables afresh on every run (about 140 allocations per
-//! frame for models/segment.onnx), which we cannot avoid from outside. So
-//! the test counts the chain, counts a second segmenter alone on the same
-//! rectified image, and asserts the two equal. That leaves the segmenter's
-//! own pre- and post-processing (fill_input, label_grid, paint_labels) on
-//! the tract side of the line.
+//! tract 0.23 cannot run a plan without allocating: every op's `eval`
+//! returns a freshly allocated output tensor (there is no way to hand an op
+//! its output buffer), and some ops build per-run scratch on top: for
+//! models/segment.onnx 137 allocations per run, all inside op evaluations,
+//! none in the plan's own bookkeeping (`tract_allocations_by_op` below
+//! prints the table: DepthWiseConv 74 in 7 nodes, its output plus a zone
+//! scanner list and one coordinate box per padding zone; OptMatMul 20 in
+//! 10, output plus a fused-op list longer than its inline capacity;
+//! DirectSpatialConv 20 in 1; IntoShape 16 in 16, a copy of a shared input;
+//! NearestUpsample 4, OptAddUnicast 2, OptMaxByScalar 1). So the test
+//! counts three things per frame and asserts them equal: the whole chain,
+//! a second segmenter alone on the same rectified image, and tract's plan
+//! alone on the same input. Equal counts mean that the chain outside
+//! tract's run (rectify, stereo, the segmenter's pre- and post-processing,
+//! fusion, planning) allocates nothing.
 //!
 //! The counter is process-wide, because the stereo matcher's workers
-//! allocate on their own threads; hence one test in this file.
+//! allocate on their own threads; the tests of this file take turns.
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -68,7 +76,6 @@ const COUNTED_FRAMES: usize = 3;
 static SERIAL: Mutex<()> = Mutex::new(());
 
 #[test]
-#[ignore = "fails today: the stereo matcher spawns its scoped worker threads every frame (6 allocations); passes once it keeps a persistent pool"]
 fn a_steady_state_perception_cycle_allocates_nothing() {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -97,8 +104,10 @@ fn a_steady_state_perception_cycle_allocates_nothing() {
     // The chain did real work: the heap was segmented and planned.
     assert!(rows > 0, "no plan rows: the test would prove nothing");
 
+    let mut tract = TractAlone::load(&model);
     let mut chain = [0; COUNTED_FRAMES];
     let mut network = [0; COUNTED_FRAMES];
+    let mut inference = [0; COUNTED_FRAMES];
     for frame in 0..COUNTED_FRAMES {
         let rows_now = counted(&mut chain[frame], || {
             perception
@@ -116,15 +125,56 @@ fn a_steady_state_perception_cycle_allocates_nothing() {
                 .len()
         });
         assert_eq!(found, perception.instances().len());
+        counted(&mut inference[frame], || tract.run());
     }
     assert!(
-        network[0] > 0,
+        inference[0] > 0,
         "tract allocated nothing: count the chain alone"
     );
     assert_eq!(
-        chain, network,
-        "allocations per frame: chain vs. segmenter alone"
+        network, inference,
+        "allocations per frame: segmenter alone vs. tract's plan alone"
     );
+    assert_eq!(
+        chain, inference,
+        "allocations per frame: chain vs. tract's plan alone"
+    );
+}
+
+/// tract's own plan of the shipped model, on an input of its size.
+struct TractAlone {
+    state: tract_onnx::prelude::TypedSimpleState,
+    input: std::sync::Arc<tract_onnx::prelude::Tensor>,
+}
+
+impl TractAlone {
+    fn load(model: &Path) -> TractAlone {
+        use tract_onnx::prelude::*;
+        let plan = tract_onnx::onnx()
+            .model_for_path(model)
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .unwrap();
+        let fact = plan.model().input_fact(0).unwrap();
+        let shape = fact.shape.as_concrete().unwrap().to_vec();
+        let mut alone = TractAlone {
+            state: plan.spawn().unwrap(),
+            input: Arc::new(Tensor::zero::<f32>(&shape).unwrap()),
+        };
+        for _ in 0..WARM_UP_FRAMES {
+            alone.run();
+        }
+        alone
+    }
+
+    fn run(&mut self) {
+        use tract_onnx::prelude::*;
+        let outputs = self
+            .state
+            .run(tvec![TValue::from_const(self.input.clone())])
+            .unwrap();
+        assert_eq!(outputs.len(), 1);
+    }
 }
 
 /// Not a check but the record of what tract allocates, op by op: one
@@ -139,24 +189,7 @@ fn tract_allocations_by_op() {
 
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/segment.onnx");
-    let plan = tract_onnx::onnx()
-        .model_for_path(&model)
-        .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
-        .unwrap();
-    let shape = plan
-        .model()
-        .input_fact(0)
-        .unwrap()
-        .shape
-        .as_concrete()
-        .unwrap()
-        .to_vec();
-    let input = Arc::new(Tensor::zero::<f32>(&shape).unwrap());
-    let mut state = plan.spawn().unwrap();
-    for _ in 0..WARM_UP_FRAMES {
-        state.run(tvec![TValue::from_const(input.clone())]).unwrap();
-    }
+    let TractAlone { mut state, input } = TractAlone::load(&model);
     // (nodes, allocations) per op name; recorded with counting off.
     let mut by_op: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut whole = 0;

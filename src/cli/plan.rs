@@ -211,7 +211,8 @@ pub struct Match {
 
 impl Match {
     pub fn xy_error_mm(&self) -> f32 {
-        (self.centre_mm[0] - self.truth.centre_mm[0]).hypot(self.centre_mm[1] - self.truth.centre_mm[1])
+        (self.centre_mm[0] - self.truth.centre_mm[0])
+            .hypot(self.centre_mm[1] - self.truth.centre_mm[1])
     }
 
     pub fn angle_error_deg(&self) -> Option<f32> {
@@ -530,9 +531,10 @@ fn top_face_area_px(renderer: &Renderer, world: &World, cube: &twin::world::Cube
     let half_k = r * nalgebra::Vector3::ith(k, cube.size_mm[k] / 2.0);
     let (_, centre) = cube.top_face();
     let mut corners = [nalgebra::Point2::origin(); 4];
-    for (c, (sj, sk)) in corners
-        .iter_mut()
-        .zip([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)])
+    for (c, (sj, sk)) in
+        corners
+            .iter_mut()
+            .zip([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)])
     {
         *c = renderer.project(Eye::Left, world, &(centre + half_j * sj + half_k * sk))?;
     }
@@ -708,8 +710,8 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         ms(max)
     );
     println!();
-    println!("| faces | n | xy mean mm | xy p50 | xy p95 | xy max | angle n | angle mean deg | angle p50 | angle p95 | angle max |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| faces | n | xy mean mm | xy p50 | xy p95 | xy max | xy <= 0.5 % | angle n | angle mean deg | angle p50 | angle p95 | angle max | angle <= 3 % |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let visible = format!("visible >= {FULLY_VISIBLE}");
     for (what, xy, angle) in [
         ("all matched", &chain.xy, &chain.angle),
@@ -717,9 +719,23 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         ("chosen picks", &chain.xy_pick, &chain.angle_pick),
     ] {
         let (x, a) = (Spread::of(xy), Spread::of(angle));
+        let within = |v: &[f32], limit: f32| {
+            Summary::share(v.iter().filter(|&&e| e <= limit).count(), v.len())
+        };
         println!(
-            "| {what} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {:.1} | {:.1} | {:.1} |",
-            x.n, x.mean, x.p50, x.p95, x.max, a.n, a.mean, a.p50, a.p95, a.max
+            "| {what} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            x.n,
+            x.mean,
+            x.p50,
+            x.p95,
+            x.max,
+            within(xy, 0.5),
+            a.n,
+            a.mean,
+            a.p50,
+            a.p95,
+            a.max,
+            within(angle, 3.0)
         );
     }
     println!();
@@ -776,6 +792,10 @@ pub fn configured_for(base: &Config, world: &World) -> Config {
     config
 }
 
+/// What an evaluator is set up for: the rig (`rig_key`) and the configured
+/// edges (their bits).
+type EvaluatorKey = ([u64; 3], Vec<u64>);
+
 /// The reference rig for `world`, as `pickcell twin render` uses it.
 fn rig_key(world: &World) -> [u64; 3] {
     [
@@ -818,7 +838,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     // One evaluator per rig and workpiece configuration, kept for the
     // scenes that share them.
-    let mut evaluators: Vec<(([u64; 3], Vec<u64>), Evaluator)> = Vec::new();
+    let mut evaluators: Vec<(EvaluatorKey, Evaluator)> = Vec::new();
     for (name, worlds) in &sets {
         let mut chain = Summary::default();
         let mut ablation: [Summary; 4] = Default::default();

@@ -15,8 +15,8 @@ pub struct Args {
     /// The cell configuration.
     #[arg(long, default_value = "/etc/pickcell/pickcell.toml")]
     config: PathBuf,
-    /// After homing, wait for the technician's `resume` on the console
-    /// instead of starting to pick.
+    /// After homing, wait (Paused) for the technician's `resume` on the
+    /// console instead of starting to pick.
     #[arg(long)]
     hold: bool,
     /// Print each plan table and a progress line on stdout.

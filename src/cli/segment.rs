@@ -259,6 +259,10 @@ pub struct BenchArgs {
     /// it and covers at least 40 % of it.
     #[arg(long)]
     pub whole_cube_truth: bool,
+    /// Drop instances whose score (mean face probability) is below this
+    /// (default: the segmenter's default).
+    #[arg(long)]
+    pub min_score: Option<f32>,
     /// Write an overlay of every image with a missed or spurious face here,
     /// and list those faces on stdout.
     #[arg(long)]
@@ -266,9 +270,11 @@ pub struct BenchArgs {
 }
 
 pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    let defaults = SegmentConfig::default();
     let config = SegmentConfig {
         roi: args.roi,
-        ..SegmentConfig::default()
+        min_score: args.min_score.unwrap_or(defaults.min_score),
+        ..defaults
     };
     if let Some(path) = &args.image {
         let image = load_gray(path)?;

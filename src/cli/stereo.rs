@@ -12,7 +12,9 @@ use crate::vision::depth::Reprojector;
 use crate::vision::pfm::Pfm;
 use crate::vision::rectify::{Rectification, WorkingVolume, DEFAULT_ALPHA};
 use crate::vision::stereo::simd::Backend;
-use crate::vision::stereo::{Band, Paths, Roi, StereoMatcher, StereoParams, INVALID_DISPARITY};
+use crate::vision::stereo::{
+    Band, Paths, Resolution, Roi, StereoMatcher, StereoParams, INVALID_DISPARITY,
+};
 
 /// Match a stereo pair: census + semi-global matching in fixed point.
 ///
@@ -69,6 +71,10 @@ pub struct MatcherArgs {
     /// Aggregation paths.
     #[arg(long, value_enum, default_value = "four")]
     pub paths: Paths,
+    /// Match at full or half resolution (2 x 2 average; band and ROI
+    /// halved; the disparity comes back at full size, doubled).
+    #[arg(long, value_enum, default_value = "full")]
+    pub resolution: Resolution,
     /// Small disparity step penalty (census bits).
     #[arg(long, default_value_t = StereoParams::default().p1)]
     pub p1: u16,
@@ -106,6 +112,7 @@ impl MatcherArgs {
             speckle_size: self.speckle_size,
             speckle_range: (self.speckle_range * 16.0).round() as u16,
             threads,
+            resolution: self.resolution,
             ..StereoParams::default()
         })
     }
@@ -357,11 +364,6 @@ pub struct BenchArgs {
     /// Also write the disparity of the first thread count (PFM).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Match a pair shrunk by this factor (1 or 2: 2 x 2 box average of the
-    /// rectified pair, not timed), band and ROI scaled alike; the disparity
-    /// is scaled back up (nearest) before the depth error and --out.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
-    pub downscale: u8,
 }
 
 #[derive(Serialize)]
@@ -369,6 +371,15 @@ struct Timing {
     threads: usize,
     best_ms: f64,
     median_ms: f64,
+    /// CPU time of the whole process (all threads) per frame, median: on
+    /// a loaded machine steadier than the wall-clock time.
+    cpu_median_ms: f64,
+}
+
+/// CPU time used by this process so far, ms.
+fn process_cpu_ms() -> f64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
+    t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 * 1e-6
 }
 
 #[derive(Serialize)]
@@ -433,42 +444,6 @@ fn depth_error(setup: &Setup, disp: &[u16], truth: &Pfm) -> Option<DepthError> {
     })
 }
 
-/// The image shrunk by 2 (each pixel the rounded mean of a 2 x 2 block;
-/// an odd last row or column is dropped).
-fn halve(img: &Grey) -> Grey {
-    let (w, h) = (img.width / 2, img.height / 2);
-    let p = |x: usize, y: usize| u16::from(img.pixels[y * img.width + x]);
-    let pixels = (0..w * h)
-        .map(|i| {
-            let (x, y) = (2 * (i % w), 2 * (i / w));
-            ((p(x, y) + p(x + 1, y) + p(x, y + 1) + p(x + 1, y + 1) + 2) / 4) as u8
-        })
-        .collect();
-    Grey {
-        width: w,
-        height: h,
-        pixels,
-    }
-}
-
-/// A disparity map of half size (`half_width` columns) scaled back to
-/// `width` x `height`: nearest pixel, values doubled.
-fn double(disp: &[u16], half_width: usize, width: usize, height: usize) -> Vec<u16> {
-    let half_height = disp.len() / half_width;
-    (0..width * height)
-        .map(|i| {
-            let (x, y) = ((i % width) / 2, (i / width) / 2);
-            if x >= half_width || y >= half_height {
-                return INVALID_DISPARITY;
-            }
-            match disp[y * half_width + x] {
-                INVALID_DISPARITY => INVALID_DISPARITY,
-                d => d.saturating_mul(2).min(INVALID_DISPARITY - 1),
-            }
-        })
-        .collect()
-}
-
 fn backend(name: &str) -> anyhow::Result<Backend> {
     Ok(match name {
         "auto" => Backend::detect(),
@@ -494,58 +469,43 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         bail!("need at least one run and one thread count");
     }
     let backend = backend(&args.backend)?;
-    let shrunk = (args.downscale == 2).then(|| Setup {
-        left: halve(left),
-        right: halve(right),
-        band: Band {
-            dmin: setup.band.dmin / 2,
-            dmax: setup.band.dmax.div_ceil(2),
-        },
-        roi: setup.roi.map(|r| Roi {
-            x0: r.x0 / 2,
-            y0: r.y0 / 2,
-            x1: r.x1.div_ceil(2),
-            y1: r.y1.div_ceil(2),
-        }),
-        calibrated: None,
-    });
-    let matched = shrunk.as_ref().unwrap_or(&setup);
-    let (left, right) = (&matched.left, &matched.right);
     let mut disp = vec![0; left.width * left.height];
     let mut timings = Vec::new();
     let mut first = None;
     for &threads in &args.thread_counts {
-        let mut matcher = args.matcher.matcher(matched, threads, backend)?;
+        let mut matcher = args.matcher.matcher(&setup, threads, backend)?;
         matcher.compute(&left.pixels, &right.pixels, &mut disp)?;
+        let mut cpu = Vec::with_capacity(args.runs);
         let mut ms: Vec<f64> = (0..args.runs)
             .map(|_| {
-                let start = Instant::now();
+                let (start, cpu_start) = (Instant::now(), process_cpu_ms());
                 matcher
                     .compute(&left.pixels, &right.pixels, &mut disp)
-                    .map(|()| start.elapsed().as_secs_f64() * 1e3)
+                    .map(|()| {
+                        cpu.push(process_cpu_ms() - cpu_start);
+                        start.elapsed().as_secs_f64() * 1e3
+                    })
             })
             .collect::<Result<_, _>>()?;
         ms.sort_by(f64::total_cmp);
+        cpu.sort_by(f64::total_cmp);
         timings.push(Timing {
             threads,
             best_ms: ms[0],
             median_ms: ms[ms.len() / 2],
+            cpu_median_ms: cpu[cpu.len() / 2],
         });
         if first.is_none() {
             let roi = matcher.roi();
             let valid = disp.iter().filter(|&&d| d != INVALID_DISPARITY).count();
-            let full = match shrunk {
-                Some(_) => double(&disp, left.width, setup.left.width, setup.left.height),
-                None => disp.clone(),
-            };
-            let error = truth.as_ref().and_then(|t| depth_error(&setup, &full, t));
+            let error = truth.as_ref().and_then(|t| depth_error(&setup, &disp, t));
             first = Some((
                 roi,
                 valid as f64 / ((roi.x1 - roi.x0) * (roi.y1 - roi.y0)) as f64,
                 error,
             ));
             if let Some(out) = &args.out {
-                Pfm::from_disparity16(setup.left.width, setup.left.height, &full).save(out)?;
+                Pfm::from_disparity16(setup.left.width, setup.left.height, &disp).save(out)?;
             }
         }
     }
@@ -554,7 +514,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let report = Report {
         width: left.width,
         height: left.height,
-        band: [matched.band.dmin, matched.band.dmax],
+        band: [setup.band.dmin, setup.band.dmax],
         roi: [roi.x0, roi.y0, roi.x1, roi.y1],
         backend: format!("{backend:?}"),
         paths: format!("{:?}", args.matcher.paths),

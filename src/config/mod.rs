@@ -383,6 +383,18 @@ pub struct Stereo {
     pub p2: u16,
     /// Percent by which the best cost must beat the second best.
     pub uniqueness: u8,
+    /// Match the rectified pair at full or half resolution.
+    pub resolution: StereoResolution,
+}
+
+/// Half resolution (2 x 2 averaged) is the default: at the default rig it
+/// matches in a sixth of the time with a depth error of the same order
+/// (docs/stereo.md), which is what keeps a cycle inside its budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StereoResolution {
+    Full,
+    Half,
 }
 
 impl Default for Stereo {
@@ -392,6 +404,7 @@ impl Default for Stereo {
             p1: 10,
             p2: 120,
             uniqueness: 10,
+            resolution: StereoResolution::Half,
         }
     }
 }

@@ -118,7 +118,7 @@ fn inconsistent_values_name_the_dependent_key() {
     let message = error_of("[stereo]\np1 = 50\np2 = 40\n");
     assert_eq!(
         message,
-        "config/cell.toml:3:1: stereo.p2: must be between 51 and 4000, got 40"
+        "config/cell.toml:3:1: stereo.p2: must be between 51 and 193, got 40"
     );
     let message = error_of("[budgets]\nstereo_ms = 900\n");
     assert_eq!(

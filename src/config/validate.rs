@@ -199,7 +199,13 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
         }
     }
     range("stereo.p1", st.p1, 1, 1_000)?;
-    range("stereo.p2", st.p2, st.p1.saturating_add(1), 4_000)?;
+    // Path costs are stored in a byte: the matcher takes at most MAX_P2.
+    range(
+        "stereo.p2",
+        st.p2,
+        st.p1.saturating_add(1),
+        crate::vision::stereo::MAX_P2,
+    )?;
     range("stereo.uniqueness", st.uniqueness, 0, 100)?;
 
     range("fusion.bin_width_mm", c.fusion.bin_width_mm, 0.05, 5.0)?;

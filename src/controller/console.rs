@@ -96,10 +96,8 @@ mod tests {
                 .expect("a Home action");
             cell.handle(Millis(t), Event::CommandDone { id });
         }
+        // The boot homing runs on into picking: a pause waits for it.
         cell.handle(Millis(1), Event::ArmReady { holding: None });
-        home_done(&mut cell, 2);
-        assert_eq!(state_line(&cell), "state: Idle");
-        cell.handle(Millis(3), Event::Console(Command::Resume));
         cell.handle(Millis(4), Event::Console(Command::Pause));
         assert_eq!(
             state_line(&cell),

@@ -234,6 +234,11 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let mut stopping = false;
     let mut actions = Vec::with_capacity(crate::cell::MAX_ACTIONS);
     let mut pending = vec![ready];
+    if !autostart {
+        // The boot homing runs on into picking; a pause asked for now
+        // takes effect once homed: the cell waits, Paused, for Resume.
+        pending.push(Event::Console(Command::Pause));
+    }
 
     loop {
         for event in pending.drain(..) {

@@ -16,8 +16,8 @@ use crate::vision::fuse::{DisparityView, FusedFace, PointMap, INVALID_DISPARITY}
 use crate::vision::instance::Mask;
 use crate::vision::layers::MeasuredSize;
 
-/// How far beyond a side the surface is looked at, px.
-const PROBE_PX: [f32; 3] = [3.0, 5.0, 8.0];
+/// Step of the walk beyond a side, px.
+const PROBE_STEP_PX: f32 = 2.0;
 /// A surface this much above the face hides it, mm.
 const HIGHER_MM: f32 = 1.0;
 /// A pixel within this height of the face lies on it, mm.
@@ -46,11 +46,14 @@ pub struct FaceExtent {
 }
 
 impl FaceExtent {
-    /// Measure the face of `mask` at cell angle `angle_deg`; `None` when the
-    /// point map refuses the face's pixels or none lies on the face.
+    /// Measure the face of `mask` at cell angle `angle_deg`, looking up to
+    /// `reach_mm` beyond its sides for an occluder (the largest workpiece
+    /// edge); `None` when the point map refuses the face's pixels or none
+    /// lies on the face.
     pub fn measure(
         face: &FusedFace,
         angle_deg: f32,
+        reach_mm: f32,
         mask: &Mask,
         disparity: &DisparityView<'_>,
         map: &impl PointMap,
@@ -113,26 +116,36 @@ impl FaceExtent {
             return None;
         }
         // Is the surface beyond pixel `at`, `dir` (cell mm, unit) outwards,
-        // higher than the face?
+        // higher than the face? Walk outwards up to `reach_mm`: the first
+        // surface clearly above or below the face decides. Pixels without
+        // depth (a stereo occlusion beside a cube is common on both kinds
+        // of side) and pixels at the face's height are passed over.
+        let px_mm = det.abs().sqrt();
         let higher_beyond = |at: [f32; 2], dir: [f32; 2]| {
             let step = [
                 inv[0][0] * dir[0] + inv[0][1] * dir[1],
                 inv[1][0] * dir[0] + inv[1][1] * dir[1],
             ];
             let len = step[0].hypot(step[1]);
-            PROBE_PX.iter().any(|&k| {
+            let steps = (reach_mm / px_mm / PROBE_STEP_PX).ceil() as usize;
+            for k in 1..=steps {
+                let k = k as f32 * PROBE_STEP_PX;
                 let u = (at[0] + step[0] / len * k).round();
                 let v = (at[1] + step[1] / len * k).round();
                 if u < 0.0 || v < 0.0 {
                     return false;
                 }
                 match disparity.get(u as u32, v as u32) {
-                    Some(q) if q != INVALID_DISPARITY => {
-                        map.point(u, v, q).is_some_and(|p| p[2] > z + HIGHER_MM)
-                    }
-                    _ => false,
+                    Some(q) if q != INVALID_DISPARITY => match map.point(u, v, q) {
+                        Some(p) if p[2] > z + HIGHER_MM => return true,
+                        Some(p) if p[2] < z - HIGHER_MM => return false,
+                        _ => {}
+                    },
+                    Some(_) => {}
+                    None => return false,
                 }
-            })
+            }
+            false
         };
         for a in &mut axes {
             a.hidden = [
@@ -142,7 +155,7 @@ impl FaceExtent {
         }
         Some(FaceExtent {
             axes,
-            px_mm: det.abs().sqrt(),
+            px_mm,
             centre_mm: face.centre_mm,
         })
     }

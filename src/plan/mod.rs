@@ -173,6 +173,13 @@ impl Planner {
         self.harris.candidates(&mut self.candidates);
         corners::assign_to_instances(&self.candidates, instances, &mut self.per_instance);
         plan.rows.clear();
+        // An occluder lies within the largest edge of the side it hides.
+        let reach_mm = self
+            .params
+            .edges_mm
+            .iter()
+            .copied()
+            .fold(CubeClass::Edge10.edge_mm(), f32::max);
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
             let mut depth = self.fuser.fuse(inst, disparity, map)?;
             let image_angle = angle::estimate(
@@ -192,7 +199,7 @@ impl Planner {
             };
             let extent = match (&face, angle_deg) {
                 (Some(face), Some(a)) => {
-                    centre::FaceExtent::measure(face, a, &inst.mask, disparity, map)
+                    centre::FaceExtent::measure(face, a, reach_mm, &inst.mask, disparity, map)
                 }
                 _ => None,
             };

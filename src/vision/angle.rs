@@ -530,15 +530,17 @@ pub fn refine_by_edge_lines(
     Some(fold90((s4.atan2(c4).to_degrees() / 4.0) as f32))
 }
 
+/// A fitted line: centroid, unit direction and the points' total weight.
+type Line = ([f64; 2], [f64; 2], f64);
+
 /// A weighted total-least-squares line through `points` (`[x, y, weight,
-/// _]`): `(centroid, unit direction, total weight)`. With `keep`, only the
-/// points within its distance of its line count. `None` with fewer than
-/// [`MIN_SIDE_POINTS`] points or no direction.
-#[allow(clippy::type_complexity)]
+/// _]`). With `keep`, only the points within its distance of its line
+/// count. `None` with fewer than [`MIN_SIDE_POINTS`] points or no
+/// direction.
 fn fit_line<'a>(
     points: impl Iterator<Item = &'a [f64; 4]> + Clone,
-    keep: Option<(([f64; 2], [f64; 2], f64), f64)>,
-) -> Option<([f64; 2], [f64; 2], f64)> {
+    keep: Option<(Line, f64)>,
+) -> Option<Line> {
     let near = |p: &&[f64; 4]| {
         keep.is_none_or(|((c, d, _), tol)| {
             ((p[0] - c[0]) * d[1] - (p[1] - c[1]) * d[0]).abs() <= tol

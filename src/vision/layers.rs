@@ -41,7 +41,12 @@ pub fn classify_edge(
     if let [only] = edges_mm {
         return Some(*only);
     }
-    let allowed = || edges_mm.iter().copied().filter(|&e| e <= z_mm + tolerance_mm);
+    let allowed = || {
+        edges_mm
+            .iter()
+            .copied()
+            .filter(|&e| e <= z_mm + tolerance_mm)
+    };
     let smallest = edges_mm.iter().copied().reduce(f32::min)?;
     let pick = match size {
         None => allowed().reduce(f32::max),
@@ -52,8 +57,9 @@ pub fn classify_edge(
             .filter(|&e| e >= extent_mm - tolerance_mm)
             .reduce(f32::min)
             .or_else(|| allowed().reduce(f32::max)),
-        Some(MeasuredSize { extent_mm, .. }) => allowed()
-            .min_by(|a, b| (a - extent_mm).abs().total_cmp(&(b - extent_mm).abs())),
+        Some(MeasuredSize { extent_mm, .. }) => {
+            allowed().min_by(|a, b| (a - extent_mm).abs().total_cmp(&(b - extent_mm).abs()))
+        }
     };
     // A face lower than every size (a blunder) keeps the smallest.
     Some(pick.unwrap_or(smallest))
@@ -181,13 +187,22 @@ mod tests {
             })
         };
         let edges = [10.0, 5.0];
-        assert_eq!(classify_edge(&edges, size(9.6, false), 20.0, 1.5), Some(10.0));
-        assert_eq!(classify_edge(&edges, size(5.3, false), 15.0, 1.5), Some(5.0));
+        assert_eq!(
+            classify_edge(&edges, size(9.6, false), 20.0, 1.5),
+            Some(10.0)
+        );
+        assert_eq!(
+            classify_edge(&edges, size(5.3, false), 15.0, 1.5),
+            Some(5.0)
+        );
         // Half of a 10 mm face hidden under a higher cube: at least 5.2 mm,
         // so 5 mm is the smallest size it may be...
         assert_eq!(classify_edge(&edges, size(5.2, true), 20.0, 1.5), Some(5.0));
         // ... but 7 mm visible and hidden beyond can only be 10 mm.
-        assert_eq!(classify_edge(&edges, size(7.0, true), 20.0, 1.5), Some(10.0));
+        assert_eq!(
+            classify_edge(&edges, size(7.0, true), 20.0, 1.5),
+            Some(10.0)
+        );
         // A face 5 mm above the stage cannot be a 10 mm cube's.
         assert_eq!(classify_edge(&edges, size(9.8, false), 5.1, 1.5), Some(5.0));
         assert_eq!(classify_edge(&edges, None, 10.0, 1.5), Some(10.0));

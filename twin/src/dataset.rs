@@ -11,6 +11,10 @@
 //!   face has at least [`MIN_AREA_PX`] pixels; `segmentation` is COCO's
 //!   uncompressed RLE (column-major run lengths, starting with a background
 //!   run) of the visible top face, categories `5mm` (1) and `10mm` (2).
+//!   Each annotation also carries `defects` (the cube's, as `pickcell bench
+//!   segment` reads them) and an `attributes` object: the cube's id, edge,
+//!   layer, tilt, defects, the defects drawn on its top face, and how much
+//!   of the cube and of its top face is visible (see docs/twin.md).
 //!
 //! Image i depends only on (seed, i), so a data set can be regrown or
 //! extended exactly.
@@ -22,8 +26,10 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{rngs::ChaCha8Rng, RngExt, SeedableRng};
 use serde::Serialize;
 
-use crate::render::output::{save_gray16, save_gray8, OutputError};
-use crate::render::{Eye, Light, RenderConfig, Renderer, Truth};
+use crate::render::output::{defect_name, save_gray16, save_gray8, OutputError};
+use crate::render::{
+    defects_on_face, top_local_face, Coverage, Eye, Light, RenderConfig, Renderer, Truth,
+};
 use crate::scene::generate::{generate, GenerateSpec};
 use crate::scene::layer;
 use crate::world::{Bin, Defect, Tray, World};
@@ -80,10 +86,37 @@ struct CocoAnnotation {
     area: u32,
     bbox: [u32; 4],
     iscrowd: u8,
-    /// Not COCO: the cube's id in the masks, its layer and visible share.
+    /// Not COCO: the cube's id in the masks, its layer and tilt (also in
+    /// `attributes`, kept here for older readers).
     cube_id: u16,
     layer: u32,
     tilt_deg: f64,
+    /// Not COCO: the cube's defects, as `models/defect_scenes.py` writes them.
+    defects: Vec<&'static str>,
+    attributes: CubeAttributes,
+}
+
+/// Not COCO: what an evaluation may want to split its figures by.
+#[derive(Serialize)]
+struct CubeAttributes {
+    cube_id: u16,
+    /// Nominal edge (mean of the three), mm.
+    edge_mm: f64,
+    /// 1 = on the stage.
+    layer: u32,
+    /// Tilt of the top face from horizontal.
+    tilt_deg: f64,
+    /// All of the cube's defects, as in the scene.
+    defects: Vec<&'static str>,
+    /// Those of them drawn on the annotated (top) face.
+    top_face_defects: Vec<&'static str>,
+    /// Share of the whole cube's image not hidden by anything (truth.json's
+    /// `visible_fraction`), and its pixels.
+    visible_fraction: f64,
+    visible_pixels: u32,
+    /// Share of the top face's image not hidden: `area` over the pixels
+    /// whose ray enters the cube through its top face.
+    top_face_visible_fraction: f64,
 }
 
 #[derive(Serialize)]
@@ -145,7 +178,7 @@ pub fn write_dataset(
         let world = random_world(&mut rng);
         renderer.set_config(random_config(&mut rng));
         renderer.set_cell_from_left(jitter(&mut rng, rig, &world));
-        renderer.render(
+        let coverage = renderer.render(
             Eye::Left,
             &world,
             None,
@@ -156,36 +189,40 @@ pub fn write_dataset(
 
         let id = i as u64 + 1;
         let name = format!("{i:06}.png");
-        save_gray8(&out.join("images").join(&name), w, h, &image)?;
-        save_gray16(&out.join("top_faces").join(&name), w, h, &truth.top_face)?;
-        save_gray16(&out.join("instances").join(&name), w, h, &truth.instance)?;
+        // The three PNGs and the masks' encoding on both cores.
+        let save = |dir: &str, gray8: Option<&[u8]>, gray16: &[u16]| {
+            let path = out.join(dir).join(&name);
+            match gray8 {
+                Some(data) => save_gray8(&path, w, h, data),
+                None => save_gray16(&path, w, h, gray16),
+            }
+        };
+        let ((saved_image, saved_top), (saved_instances, annotations)) = rayon::join(
+            || {
+                rayon::join(
+                    || save("images", Some(&image), &[]),
+                    || save("top_faces", None, &truth.top_face),
+                )
+            },
+            || {
+                rayon::join(
+                    || save("instances", None, &truth.instance),
+                    || annotate(&world, &coverage, &truth.top_face, w, h, id),
+                )
+            },
+        );
+        saved_image?;
+        saved_top?;
+        saved_instances?;
         coco.images.push(CocoImage {
             id,
             file_name: format!("images/{name}"),
             width: w,
             height: h,
         });
-        for cube in &world.cubes {
-            let cube_id = u16::try_from(cube.id).unwrap_or(u16::MAX);
-            let Some((rle, area, bbox)) = encode_mask(&truth.top_face, w, h, cube_id) else {
-                continue;
-            };
-            if area < MIN_AREA_PX {
-                continue;
-            }
-            let (normal, _) = cube.top_face();
-            coco.annotations.push(CocoAnnotation {
-                id: coco.annotations.len() as u64 + 1,
-                image_id: id,
-                category_id: if cube.edge_mm() < 7.5 { 1 } else { 2 },
-                segmentation: rle,
-                area,
-                bbox,
-                iscrowd: 0,
-                cube_id,
-                layer: layer(cube),
-                tilt_deg: normal.z.clamp(-1.0, 1.0).acos().to_degrees(),
-            });
+        for mut annotation in annotations {
+            annotation.id = coco.annotations.len() as u64 + 1;
+            coco.annotations.push(annotation);
         }
     }
     let path = out.join("annotations.json");
@@ -200,45 +237,143 @@ pub fn write_dataset(
     })
 }
 
-/// COCO uncompressed RLE, area and bounding box of the pixels equal to `id`.
-fn encode_mask(mask: &[u16], w: u32, h: u32, id: u16) -> Option<(Rle, u32, [u32; 4])> {
-    let (w, h) = (w as usize, h as usize);
-    let mut counts = Vec::new();
-    let (mut run, mut inside) = (0u32, false);
-    let (mut area, mut x0, mut x1, mut y0, mut y1) = (0u32, usize::MAX, 0, usize::MAX, 0);
-    // COCO runs go down the columns, starting with a run of background.
-    for x in 0..w {
-        for y in 0..h {
-            let on = mask[y * w + x] == id;
-            if on != inside {
-                counts.push(run);
-                run = 0;
-                inside = on;
-            }
-            run += 1;
-            if on {
-                area += 1;
-                (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+/// The annotations of one image (ids still 0): every cube whose visible
+/// top face has at least [`MIN_AREA_PX`] pixels.
+fn annotate(
+    world: &World,
+    coverage: &Coverage,
+    top_faces: &[u16],
+    w: u32,
+    h: u32,
+    image_id: u64,
+) -> Vec<CocoAnnotation> {
+    let boxes = bounding_boxes(top_faces, w as usize);
+    let mut annotations = Vec::new();
+    for (index, cube) in world.cubes.iter().enumerate() {
+        let cube_id = u16::try_from(cube.id).unwrap_or(u16::MAX);
+        let Some(&bbox) = boxes.get(&cube_id) else {
+            continue;
+        };
+        let (rle, area) = encode_mask(top_faces, w, h, cube_id, bbox);
+        if area < MIN_AREA_PX {
+            continue;
+        }
+        let (normal, _) = cube.top_face();
+        let tilt_deg = normal.z.clamp(-1.0, 1.0).acos().to_degrees();
+        let defects: Vec<&'static str> = cube.defects.iter().map(defect_name).collect();
+        let top_face_defects = defects_on_face(cube, top_local_face(cube))
+            .iter()
+            .map(defect_name)
+            .collect();
+        let footprint = coverage.top_face_footprint[index];
+        annotations.push(CocoAnnotation {
+            id: 0,
+            image_id,
+            category_id: if cube.edge_mm() < 7.5 { 1 } else { 2 },
+            segmentation: rle,
+            area,
+            bbox: [
+                bbox[0],
+                bbox[1],
+                bbox[2] - bbox[0] + 1,
+                bbox[3] - bbox[1] + 1,
+            ],
+            iscrowd: 0,
+            cube_id,
+            layer: layer(cube),
+            tilt_deg,
+            defects: defects.clone(),
+            attributes: CubeAttributes {
+                cube_id,
+                edge_mm: cube.edge_mm(),
+                layer: layer(cube),
+                tilt_deg,
+                defects,
+                top_face_defects,
+                visible_fraction: coverage.visible_fraction(index),
+                visible_pixels: coverage.visible[index],
+                top_face_visible_fraction: if footprint == 0 {
+                    0.0
+                } else {
+                    (f64::from(area) / f64::from(footprint)).min(1.0)
+                },
+            },
+        });
+    }
+    annotations
+}
+
+/// The pixel box [x0, y0, x1, y1] (inclusive) of every non-zero id, in one
+/// row-major pass.
+fn bounding_boxes(mask: &[u16], w: usize) -> std::collections::HashMap<u16, [u32; 4]> {
+    let mut boxes = std::collections::HashMap::new();
+    for (y, row) in mask.chunks(w).enumerate() {
+        let y = y as u32;
+        for (x, &id) in row.iter().enumerate() {
+            if id != 0 {
+                let x = x as u32;
+                let b = boxes.entry(id).or_insert([x, y, x, y]);
+                *b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
             }
         }
     }
-    counts.push(run);
-    (area > 0).then(|| {
-        let bbox = [
-            x0 as u32,
-            y0 as u32,
-            (x1 - x0 + 1) as u32,
-            (y1 - y0 + 1) as u32,
-        ];
-        (
-            Rle {
-                counts,
-                size: [h as u32, w as u32],
-            },
-            area,
-            bbox,
-        )
-    })
+    boxes
+}
+
+/// COCO uncompressed RLE and area of the pixels equal to `id`, which all lie
+/// in `bbox` ([x0, y0, x1, y1], inclusive): only the box is read, the rest
+/// is background.
+fn encode_mask(mask: &[u16], w: u32, h: u32, id: u16, bbox: [u32; 4]) -> (Rle, u32) {
+    let (w, h) = (w as usize, h as usize);
+    let [x0, y0, x1, y1] = bbox.map(|v| v as usize);
+    let mut runs = Runs::default();
+    let mut area = 0u32;
+    // COCO runs go down the columns, starting with a run of background.
+    runs.add(false, x0 * h);
+    for x in x0..=x1 {
+        runs.add(false, y0);
+        for y in y0..=y1 {
+            let on = mask[y * w + x] == id;
+            area += u32::from(on);
+            runs.add(on, 1);
+        }
+        runs.add(false, h - 1 - y1);
+    }
+    runs.add(false, (w - 1 - x1) * h);
+    (
+        Rle {
+            counts: runs.finish(),
+            size: [h as u32, w as u32],
+        },
+        area,
+    )
+}
+
+/// Run lengths of alternating background and mask, background first.
+#[derive(Default)]
+struct Runs {
+    counts: Vec<u32>,
+    run: u32,
+    inside: bool,
+}
+
+impl Runs {
+    fn add(&mut self, on: bool, n: usize) {
+        if n == 0 {
+            return;
+        }
+        if on != self.inside {
+            self.counts.push(self.run);
+            self.run = 0;
+            self.inside = on;
+        }
+        self.run += n as u32;
+    }
+
+    fn finish(mut self) -> Vec<u32> {
+        self.counts.push(self.run);
+        self.counts
+    }
 }
 
 /// A random heap of 5 or 10 mm cubes with random colours and defects.
@@ -361,11 +496,16 @@ mod tests {
     fn rle_runs_go_down_the_columns() {
         // 3 x 2 image, id 7 at (1, 0) and (1, 1) and (2, 1).
         let mask = [0, 7, 0, 0, 7, 7];
-        let (rle, area, bbox) = encode_mask(&mask, 3, 2, 7).unwrap();
+        let boxes = bounding_boxes(&mask, 3);
+        assert_eq!(boxes.len(), 1);
+        assert_eq!(boxes[&7], [1, 0, 2, 1]);
+        let (rle, area) = encode_mask(&mask, 3, 2, 7, boxes[&7]);
         assert_eq!(rle.counts, vec![2, 2, 1, 1]);
         assert_eq!(rle.size, [2, 3]);
-        assert_eq!((area, bbox), (3, [1, 0, 2, 2]));
-        assert!(encode_mask(&mask, 3, 2, 9).is_none());
+        assert_eq!(area, 3);
+        // A mask starting at the first pixel starts with an empty background run.
+        let (rle, _) = encode_mask(&[5, 0, 0, 0], 2, 2, 5, [0, 0, 0, 0]);
+        assert_eq!(rle.counts, vec![0, 1, 3]);
     }
 
     #[test]
@@ -386,6 +526,24 @@ mod tests {
             .map(|c| c.as_u64().unwrap())
             .sum();
         assert_eq!(counts, 1280 * 1024);
+        for ann in coco["annotations"].as_array().unwrap() {
+            let a = &ann["attributes"];
+            assert_eq!(a["cube_id"], ann["cube_id"]);
+            assert!([5.0, 10.0]
+                .iter()
+                .any(|e| (a["edge_mm"].as_f64().unwrap() - e).abs() < 0.5));
+            for key in ["visible_fraction", "top_face_visible_fraction"] {
+                let f = a[key].as_f64().unwrap();
+                assert!(f > 0.0 && f <= 1.0, "{key} {f}");
+            }
+            let defects = a["defects"].as_array().unwrap();
+            assert_eq!(&ann["defects"], &a["defects"]);
+            assert!(a["top_face_defects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|d| defects.contains(d)));
+        }
         assert!(dir.join("top_faces/000001.png").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }

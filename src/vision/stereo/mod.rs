@@ -15,6 +15,7 @@
 //! (see `pool`), and a steady-state frame allocates nothing.
 
 pub mod census;
+mod half;
 mod pool;
 mod sgm;
 pub mod simd;
@@ -97,6 +98,15 @@ impl Roi {
     }
 }
 
+/// The resolution the pair is matched at; the output is always full size.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Resolution {
+    #[default]
+    Full,
+    /// 2 x 2 averaged, band and ROI halved, disparity doubled back (see `half`).
+    Half,
+}
+
 /// Number of aggregation paths.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Paths {
@@ -125,6 +135,7 @@ pub struct StereoParams {
     pub threads: usize,
     /// Extra rows each band aggregates beyond its edges.
     pub overlap_rows: usize,
+    pub resolution: Resolution,
 }
 
 impl Default for StereoParams {
@@ -140,6 +151,7 @@ impl Default for StereoParams {
             speckle_range: 32,
             threads: 1,
             overlap_rows: 24,
+            resolution: Resolution::Full,
         }
     }
 }
@@ -147,7 +159,9 @@ impl Default for StereoParams {
 /// A matcher for one image size, band and ROI, owning all its buffers and
 /// its worker threads.
 pub struct StereoMatcher {
+    /// What is matched: the full pair, or its half-size copy in `half`.
     geometry: sgm::Geometry,
+    half: Option<half::HalfScale>,
     backend: Backend,
     speckle_size: usize,
     speckle_range: u16,
@@ -257,6 +271,20 @@ impl StereoMatcher {
         if !backend.is_supported() {
             return Err(StereoError::Unsupported(backend));
         }
+        let half =
+            (params.resolution == Resolution::Half).then(|| half::HalfScale::new(width, height));
+        let (width, height, band, roi) = match &half {
+            Some(h) => {
+                let (w, h2) = h.size();
+                (
+                    w,
+                    h2,
+                    half::HalfScale::band(band),
+                    half::HalfScale::roi(roi),
+                )
+            }
+            None => (width, height, band, roi),
+        };
         let clipped = roi.clip(width, height, band);
         if clipped.is_empty() {
             return Err(StereoError::EmptyRoi {
@@ -300,6 +328,7 @@ impl StereoMatcher {
         let own = workers.pop().expect("at least one thread");
         Ok(StereoMatcher {
             geometry,
+            half,
             backend,
             speckle_size: params.speckle_size,
             speckle_range: params.speckle_range,
@@ -309,13 +338,30 @@ impl StereoMatcher {
         })
     }
 
-    /// The region actually matched (after clipping).
+    /// The region actually matched (after clipping), in full-size pixels.
     pub fn roi(&self) -> Roi {
-        self.geometry.roi
+        let r = self.geometry.roi;
+        match self.half {
+            Some(_) => Roi {
+                x0: 2 * r.x0,
+                y0: 2 * r.y0,
+                x1: 2 * r.x1,
+                y1: 2 * r.y1,
+            },
+            None => r,
+        }
     }
 
+    /// The searched band, in full-size pixels.
     pub fn band(&self) -> Band {
-        self.geometry.band
+        let b = self.geometry.band;
+        match self.half {
+            Some(_) => Band {
+                dmin: 2 * b.dmin,
+                dmax: 2 * b.dmax,
+            },
+            None => b,
+        }
     }
 
     pub fn backend(&self) -> Backend {
@@ -332,28 +378,48 @@ impl StereoMatcher {
         out: &mut [u16],
     ) -> Result<(), StereoError> {
         let g = self.geometry;
-        let n = g.width * g.height;
+        let (width, height) = match &self.half {
+            Some(h) => h.full_size(),
+            None => (g.width, g.height),
+        };
         for (what, got) in [
             ("left image", left.len()),
             ("right image", right.len()),
             ("disparity output", out.len()),
         ] {
-            if got != n {
+            if got != width * height {
                 return Err(StereoError::WrongSize {
                     what,
-                    expected: n,
+                    expected: width * height,
                     got,
-                    width: g.width,
-                    height: g.height,
+                    width,
+                    height,
                 });
             }
         }
-        let w = g.width;
-        out[..g.roi.y0 * w].fill(INVALID_DISPARITY);
-        out[g.roi.y1 * w..].fill(INVALID_DISPARITY);
-        self.pool.run(left, right, out, &mut self.own);
-        self.speckle
-            .apply(out, self.speckle_size, self.speckle_range);
+        let StereoMatcher {
+            half,
+            own,
+            pool,
+            speckle,
+            speckle_size,
+            speckle_range,
+            ..
+        } = self;
+        let mut match_pair = |left: &[u8], right: &[u8], out: &mut [u16]| {
+            out[..g.roi.y0 * g.width].fill(INVALID_DISPARITY);
+            out[g.roi.y1 * g.width..].fill(INVALID_DISPARITY);
+            pool.run(left, right, out, own);
+            speckle.apply(out, *speckle_size, *speckle_range);
+        };
+        match half {
+            Some(h) => {
+                let (l, r, d) = h.shrink(left, right);
+                match_pair(l, r, d);
+                h.expand(out);
+            }
+            None => match_pair(left, right, out),
+        }
         Ok(())
     }
 }

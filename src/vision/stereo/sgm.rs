@@ -1,7 +1,7 @@
 //! Semi-global matching of one horizontal band of rows, in fixed point.
 //!
 //! Costs are census Hamming distances in u16 (padding lanes get
-//! [`PAD_COST`]), path costs are u16:
+//! [`PAD_COST`] more), path costs are u16:
 //! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
 //!
 //! Two passes over the band:
@@ -10,8 +10,9 @@
 //!   volume `down`. A path cost is at most `C + P2 <= 62 + 193 = 255`, so the
 //!   bytes hold the real disparities exactly (padding lanes saturate, still
 //!   far above any real sum); half the memory traffic of a u16 volume.
-//! - upwards: per row, the stored paths, the paths from the row below and
-//!   both horizontal paths are summed into a row buffer; the row is then
+//! - upwards, two rows at a time: per row, the stored paths, the paths from
+//!   the row below and both horizontal paths are summed into a row buffer
+//!   (the horizontal paths of both rows run interleaved); each row is then
 //!   complete, and winner-take-all, uniqueness, subpixel and the left-right
 //!   check run on it at once.
 
@@ -20,8 +21,8 @@ use super::simd::Lanes;
 use super::{Band, Roi, StereoParams};
 use crate::vision::fuse::INVALID_DISPARITY;
 
-/// Cost of the padding lanes above the band: high enough never to win, low
-/// enough that eight paths of it still fit a u16.
+/// Added to the Hamming distance of the padding lanes above the band: high
+/// enough never to win, low enough that eight paths of it still fit a u16.
 pub const PAD_COST: u16 = 1024;
 
 /// Largest P2 whose path costs (`C + P2`) still fit the byte volume.

@@ -144,3 +144,21 @@ fn bad_sizes_and_bands_are_named() {
         .unwrap_err();
     assert!(err.to_string().contains("right image"), "{err}");
 }
+
+#[test]
+fn the_worker_pool_gives_the_same_bits_every_frame() {
+    let (w, h) = (120, 60);
+    let (left, right) = pair(w, h, |x, _| 10 + x / 30);
+    let band = Band { dmin: 4, dmax: 30 };
+    let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(3, Paths::Four)).unwrap();
+    let mut first = vec![0; w * h];
+    m.compute(&left, &right, &mut first).unwrap();
+    assert!(first.iter().any(|&d| d != INVALID_DISPARITY));
+    for _ in 0..3 {
+        let mut again = vec![0; w * h];
+        m.compute(&left, &right, &mut again).unwrap();
+        assert!(again == first, "a later frame differs from the first");
+    }
+    // Dropping the matcher stops and joins its worker threads.
+    drop(m);
+}

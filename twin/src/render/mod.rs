@@ -29,7 +29,7 @@ use rayon::prelude::*;
 use serde::Deserialize;
 
 use crate::scene::geometry::OrientedBox;
-use crate::world::{Defect, Place, World};
+use crate::world::{Cube, Defect, Place, World};
 use solid::{Face, Material, Solid, CHIP_FACE};
 use texture::{hash3, unit, Lanes, Lattice, LANES};
 
@@ -159,6 +159,9 @@ pub struct Coverage {
     pub visible: Vec<u32>,
     /// Pixels whose ray passes through the cube, whatever is in front.
     pub footprint: Vec<u32>,
+    /// Pixels whose ray enters the cube through its top face, whatever is
+    /// in front.
+    pub top_face_footprint: Vec<u32>,
 }
 
 impl Coverage {
@@ -175,6 +178,13 @@ impl Coverage {
             *a += b;
         }
         for (a, b) in self.footprint.iter_mut().zip(&other.footprint) {
+            *a += b;
+        }
+        for (a, b) in self
+            .top_face_footprint
+            .iter_mut()
+            .zip(&other.top_face_footprint)
+        {
             *a += b;
         }
         self
@@ -258,6 +268,7 @@ impl Renderer {
         let zero = || Coverage {
             visible: vec![0; world.cubes.len()],
             footprint: vec![0; world.cubes.len()],
+            top_face_footprint: vec![0; world.cubes.len()],
         };
         // Each rayon job keeps its coverage counts and row buffers.
         let start = || (zero(), RowScratch::default());
@@ -515,13 +526,7 @@ impl<'a> View<'a> {
             if cube.defects.contains(&Defect::ChippedCorner) {
                 solid = solid.with_chip(0.3 * cube.edge_mm() as f32);
             }
-            // The top face: the local face whose normal points most upwards.
-            let top_face = (0..6u8)
-                .max_by(|&a, &b| {
-                    let up = |f| (solid.rot * solid.local_normal(f)).z;
-                    up(a).total_cmp(&up(b))
-                })
-                .unwrap_or(5);
+            let top_face = top_local_face(cube);
             let [r8, g8, b8] = cube.colour.map(|c| (f32::from(c) / 255.0).powf(2.2));
             looks.push(Some(CubeLook {
                 albedo: 0.2126 * r8 + 0.7152 * g8 + 0.0722 * b8,
@@ -627,8 +632,14 @@ impl<'a> View<'a> {
                 }
                 let s = &self.solids[i];
                 if let Some(hit) = s.hit_local(&self.local_origins[i], &(s.rot_t * d), 0.0) {
-                    if let Material::Cube { index } = self.solids[i].material {
+                    if let Material::Cube { index } = s.material {
                         cov.footprint[index] += 1;
+                        if self.looks[i]
+                            .as_ref()
+                            .is_some_and(|l| l.top_face == hit.face)
+                        {
+                            cov.top_face_footprint[index] += 1;
+                        }
                     }
                     if best.is_none_or(|(_, b)| hit.t < b.t) {
                         best = Some((i, hit));
@@ -892,6 +903,33 @@ fn cube_surface(
         }
     }
     (albedo, normal)
+}
+
+/// The local face of a cube that points most upwards (0..6: -x, +x, -y, +y,
+/// -z, +z), as the renderer picks it for the top-face masks.
+pub fn top_local_face(cube: &Cube) -> Face {
+    let up = |f: Face| {
+        let sign = if f.is_multiple_of(2) { -1.0 } else { 1.0 };
+        (cube.pose.rotation * Vector3::ith(usize::from(f / 2), sign)).z
+    };
+    (0..6u8)
+        .max_by(|&a, &b| up(a).total_cmp(&up(b)))
+        .unwrap_or(5)
+}
+
+/// The cube's defects that [`cube_surface`] draws on a local face: the
+/// black ring runs round the local x axis (faces across y and z), the dent
+/// is in the local +z face, the chipped corner cuts the +x, +y, +z faces.
+pub fn defects_on_face(cube: &Cube, face: Face) -> Vec<Defect> {
+    cube.defects
+        .iter()
+        .copied()
+        .filter(|d| match d {
+            Defect::BlackLine => face / 2 != 0,
+            Defect::Dent => face == 5,
+            Defect::ChippedCorner => face % 2 == 1,
+        })
+        .collect()
 }
 
 /// The pixel rectangle a solid can cover, from its projected corners plus a

@@ -94,15 +94,7 @@ impl TruthFile {
                         Place::Held => "held",
                         Place::Tray => "tray",
                     },
-                    defects: cube
-                        .defects
-                        .iter()
-                        .map(|d| match d {
-                            Defect::BlackLine => "black-line",
-                            Defect::Dent => "dent",
-                            Defect::ChippedCorner => "chipped-corner",
-                        })
-                        .collect(),
+                    defects: cube.defects.iter().map(defect_name).collect(),
                     visible_fraction: coverage.visible_fraction(i),
                     visible_pixels: coverage.visible[i],
                     top_face_centre_mm: top.coords.into(),
@@ -119,6 +111,15 @@ impl TruthFile {
             noise_seed,
             cubes,
         }
+    }
+}
+
+/// A defect as scene files and annotations spell it.
+pub fn defect_name(defect: &Defect) -> &'static str {
+    match defect {
+        Defect::BlackLine => "black-line",
+        Defect::Dent => "dent",
+        Defect::ChippedCorner => "chipped-corner",
     }
 }
 

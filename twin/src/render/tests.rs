@@ -200,3 +200,61 @@ fn the_arm_over_the_bin_hides_the_cubes_below_it() {
     let free = &pair.file.cubes[5];
     assert_eq!(free.visible_fraction, 1.0, "cube 6 lies far from the arm");
 }
+
+#[test]
+fn pixel_rays_are_the_calibration_rays() {
+    let rig = renderer().rig();
+    // A strong lens too, where the undistortion needs all its steps.
+    let mut strong = rig.left;
+    strong.distortion.k1 = -0.35;
+    strong.distortion.k2 = 0.3;
+    for cam in [&rig.left, &rig.right, &strong] {
+        for y in (0..cam.height).step_by(37).chain([cam.height - 1]) {
+            for x in (0..cam.width).step_by(29).chain([cam.width - 1]) {
+                let pixel = Point2::new(f64::from(x), f64::from(y));
+                let expected: Vector3<f32> = cam.ray(pixel).cast();
+                assert_eq!(super::pixel_ray(cam, pixel), expected, "pixel {x}, {y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn the_blur_is_the_direct_gaussian_sum() {
+    let (w, h) = (23, 17);
+    let image: Vec<u8> = (0..w * h)
+        .map(|i| crate::render::texture::hash3(i as u32, 5, 9) as u8)
+        .collect();
+    for sigma in [0.3f32, 0.6, 1.4] {
+        let radius = (2.5 * sigma).ceil() as isize;
+        let kernel: Vec<f32> = (-radius..=radius)
+            .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+            .collect();
+        let sum: f32 = kernel.iter().sum();
+        let tap = |v: isize, k: usize, n: usize| (v + k as isize - radius).clamp(0, n as isize - 1);
+        let rows: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as isize, i / w);
+                kernel
+                    .iter()
+                    .enumerate()
+                    .map(|(k, wt)| wt / sum * f32::from(image[y * w + tap(x, k, w) as usize]))
+                    .sum()
+            })
+            .collect();
+        let expected: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, (i / w) as isize);
+                let v: f32 = kernel
+                    .iter()
+                    .enumerate()
+                    .map(|(k, wt)| wt / sum * rows[tap(y, k, h) as usize * w + x])
+                    .sum();
+                (v + 0.5) as u8
+            })
+            .collect();
+        let mut blurred = image.clone();
+        super::blur(&mut blurred, w, sigma);
+        assert_eq!(blurred, expected, "sigma {sigma}");
+    }
+}

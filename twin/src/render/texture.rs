@@ -93,7 +93,9 @@ impl Lattice {
 /// conversion skip the checks of a saturating `as`, so that it vectorises.
 fn lattice_cell(v: f32) -> i32 {
     const LIMIT: f32 = (1u32 << 30) as f32;
-    // `max` and `min` return the non-NaN operand: v is finite from here.
+    // `max` and `min` return the non-NaN operand, so v is finite from here
+    // (`clamp` would keep a NaN, which the conversion below must not see).
+    #[allow(clippy::manual_clamp)]
     let v = v.max(-LIMIT).min(LIMIT);
     // SAFETY: v is finite and within +-2^30, so its integer part fits.
     let t: i32 = unsafe { v.to_int_unchecked() };
