@@ -2,7 +2,7 @@
 # Re-train the segmentation model from nothing: render the training, the
 # validation, the held-out and the defect sets with the twin, train on the
 # CPU, export models/segment.onnx, then measure it (tract quality and speed,
-# onnxruntime speed). About 70 minutes on one core.
+# onnxruntime speed). About 75 minutes on one busy core.
 #
 #   models/retrain.sh     (PYTHON picks the interpreter; models/requirements.txt)
 set -euo pipefail
@@ -17,7 +17,7 @@ cargo build --release --workspace --bins
 "$BIN" twin dataset --count 200 --seed 2 --out "$WORK/eval"
 "$PYTHON" models/defect_scenes.py --count 60 --seed 3 --out "$WORK/defect" --pickcell "$BIN"
 "$PYTHON" models/train.py --data "$WORK/train" "$WORK/train4" --out models/segment.onnx \
-    --steps 20000 --crop 192 --batch 12 --hard-fraction 0.05
+    --steps 17310 --crop 192 --batch 12 --hard-fraction 0.05
 "$BIN" bench segment --model models/segment.onnx --dataset "$WORK/eval" \
     --image tests/fixtures/segment/left.png
 "$BIN" bench segment --model models/segment.onnx --dataset "$WORK/defect" --whole-cube-truth

@@ -6,7 +6,9 @@
 //! image size and band, so a steady-state cycle allocates nothing but what
 //! the plan's rows grow into on the first frames. Masks and disparities
 //! share the left rectified image's pixels, so segmentation runs on the
-//! rectified left image.
+//! rectified left image, on a persistent thread of its own while the right
+//! image is rectified and the pair matched (the results are those of the
+//! sequential chain: segmentation reads nothing else).
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, SyncSender};

@@ -356,6 +356,15 @@ struct CocoAnnotation {
     segmentation: CocoRle,
     #[serde(default)]
     defects: Vec<String>,
+    #[serde(default)]
+    attributes: Option<CocoAttributes>,
+}
+
+/// `pickcell twin dataset`'s extra annotation fields that the bench reads.
+#[derive(Deserialize)]
+struct CocoAttributes {
+    /// Share of the top face's image not hidden by anything.
+    top_face_visible_fraction: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -421,6 +430,8 @@ struct TruthFace {
     small: bool,
     defect: bool,
     area: u32,
+    /// Share of the face not hidden, where the dataset records it.
+    visible_share: Option<f64>,
     /// Overlap with each predicted id (index = id).
     overlap: Vec<u32>,
 }
@@ -429,12 +440,12 @@ struct TruthFace {
 /// than this are mostly hidden slivers, reported apart.
 const LARGE_FACE_PX: u32 = 1000;
 
-/// A top face showing less than this share of the largest face of its
-/// size in the same image (the dataset does not record how much of a face
-/// is hidden; the largest one is nearly always whole) is mostly hidden:
-/// recall is also reported without such faces. A quarter is the share
-/// below which `models/defect_scenes.py` leaves a cube out as no pick
-/// candidate.
+/// A top face showing less than this share of itself (the dataset's
+/// `top_face_visible_fraction`; where a dataset lacks it, the share of the
+/// largest face of its size in the same image, which is nearly always
+/// whole) is mostly hidden: recall is also reported without such faces. A
+/// quarter is the share below which `models/defect_scenes.py` leaves a cube
+/// out as no pick candidate.
 const VISIBLE_SHARE: f64 = 0.25;
 
 #[derive(Default)]
@@ -577,6 +588,10 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                     .iter()
                     .any(|d| d.contains("line") || d.contains("dent")),
                 area: 0,
+                visible_share: ann
+                    .attributes
+                    .as_ref()
+                    .and_then(|a| a.top_face_visible_fraction),
                 overlap: vec![0; n_pred + 1],
             };
             // Column-major runs: position p is pixel (p / h, p % h).
@@ -612,7 +627,10 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
             } else {
                 largest_10mm
             };
-            let visible = f64::from(face.area) >= VISIBLE_SHARE * f64::from(largest);
+            let share = face
+                .visible_share
+                .unwrap_or(f64::from(face.area) / f64::from(largest.max(1)));
+            let visible = share >= VISIBLE_SHARE;
             let best = (1..=n_pred)
                 .map(|id| {
                     let inter = face.overlap[id];
@@ -652,7 +670,6 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                 report.class_right += usize::from(small == face.small);
             } else {
                 let iou = best.map_or(0.0, |b| b.1);
-                let share = f64::from(face.area) / f64::from(largest.max(1));
                 notes += &format!(
                     " missed(area {} share {share:.2} best IoU {iou:.2})",
                     face.area

@@ -17,7 +17,7 @@ use crate::vision::corners::{self, Corner, CornerError, GrayView, Harris, Harris
 use crate::vision::fuse::{
     DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
 };
-use crate::vision::instance::{CubeClass, Instance};
+use crate::vision::instance::{CubeClass, Instance, Mask};
 use crate::vision::layers::{classify_edge, layer_of};
 use contacts::{ContactError, Contacts, Footprint, GripperParams, Obstacle, SuctionParams, Target};
 use select::{Choice, Status};
@@ -269,7 +269,7 @@ impl Planner {
             if j == i {
                 continue;
             }
-            if let Some(o) = obstacle(row, inst, face, map) {
+            if let Some(o) = obstacle(row, inst, &instances[i].mask, face, map) {
                 self.obstacles.push(o);
             }
         }
@@ -294,15 +294,17 @@ impl Planner {
     }
 }
 
-/// Another row as an obstacle for a target whose face is `target`. A
-/// workpiece without a depth is placed by mapping its mask centroid at the
-/// target's disparity (neighbours are close in height, so the error in
-/// their relative position is small) and treated as of unknown height: it
-/// is in the way of anything near it. A workpiece of unknown angle is its
-/// circumscribed disc.
+/// Another row as an obstacle for a target whose face is `target` (mask
+/// `target_mask`). A workpiece without a depth is placed by mapping its
+/// mask centroid at the target's disparity (neighbours are close in height,
+/// so the error in their relative position is small) and treated as of
+/// unknown height, so that it is in the way of anything near it, unless it
+/// lies in the target's half-occlusion (see [`occluded_top`]). A workpiece
+/// of unknown angle is its circumscribed disc.
 fn obstacle(
     row: &Row,
     inst: &Instance,
+    target_mask: &Mask,
     target: &FusedFace,
     map: &impl PointMap,
 ) -> Option<Obstacle> {
@@ -323,14 +325,62 @@ fn obstacle(
         None => {
             let [u, v] = inst.mask.centroid()?;
             let p = map.point(u, v, target.centre_disp16)?;
+            let top = occluded_top(&inst.mask, target_mask, target.centre_disp16, map)
+                .unwrap_or(f32::INFINITY);
             Some(Obstacle {
                 id: row.no,
                 centre: [p[0], p[1]],
                 footprint,
-                z: [f32::NEG_INFINITY, f32::INFINITY],
+                z: [f32::NEG_INFINITY, top],
             })
         }
     }
+}
+
+/// Mask pixels this close to the target's mask may belong to the target
+/// (mask borders are drawn from a half-resolution grid).
+const MASK_BORDER_PX: u32 = 3;
+
+/// An upper bound on the height of a workpiece without depth that lies
+/// wholly in the target's half-occlusion, or `None`.
+///
+/// The left image is the reference and the right camera sits to its right,
+/// so a surface just left of a raised face is hidden from the right camera:
+/// a pixel `k` columns left of the face's first pixel on its row is hidden
+/// only if its surface's disparity is at most the face's minus `k`. A
+/// neighbour whose every run has the target's mask to its right within the
+/// target's disparity, and that stereo found no depth for, is such a
+/// hidden surface: it is lower than the face, by at least what its widest
+/// hidden run says (less [`MASK_BORDER_PX`] for the masks' borders). This is
+/// how the top face of a cube under a turned cube, peeking out on the left,
+/// stops blocking the cube on top.
+fn occluded_top(
+    neighbour: &Mask,
+    target: &Mask,
+    target_disp16: u16,
+    map: &impl PointMap,
+) -> Option<f32> {
+    let limit = u32::from(target_disp16 / 16);
+    let mut widest: Option<(u32, u32, u32)> = None;
+    for s in neighbour.spans() {
+        let right = target
+            .spans()
+            .iter()
+            .filter(|t| t.y == s.y && t.x0 >= s.x1)
+            .map(|t| t.x0)
+            .min()?;
+        let k = right - s.x0;
+        if k > limit {
+            return None;
+        }
+        if widest.is_none_or(|(w, _, _)| k > w) {
+            widest = Some((k, s.x0, s.y));
+        }
+    }
+    let (k, x, y) = widest?;
+    let drop16 = k.saturating_sub(MASK_BORDER_PX) * 16;
+    let disp16 = target_disp16.saturating_sub(u16::try_from(drop16).ok()?);
+    map.point(x as f32, y as f32, disp16).map(|p| p[2])
 }
 
 /// The image angle carried into the cell frame: map the face centre and a
@@ -449,6 +499,33 @@ pub(crate) mod tests {
             plan.rows[0].contacts.as_ref().unwrap().to_string(),
             "c:1 or cc:1"
         );
+        assert_eq!(plan.choice.picked(), Some(1));
+    }
+
+    /// The lower cube's face peeks out left of the cube on it, where the
+    /// right camera cannot see it: no depth, but provably lower.
+    #[test]
+    fn a_face_without_depth_in_the_half_occlusion_does_not_block() {
+        let (image, mut disp, instances) = scene(&[
+            (600.0, 500.0, 40.0, 0.0, 10.0),
+            (616.0, 500.0, 42.0, 0.0, 20.0),
+        ]);
+        for (x, y) in instances[0].mask.pixels() {
+            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+        }
+        let mut planner = Planner::new(PlanParams::default()).unwrap();
+        let mut plan = Plan::default();
+        planner
+            .plan(
+                GrayView::new(1280, 1024, &image).unwrap(),
+                &DisparityView::new(1280, 1024, &disp).unwrap(),
+                &DownCamera::standard(),
+                &instances,
+                &mut plan,
+            )
+            .unwrap();
+        assert!(plan.rows[0].face().is_none());
+        assert_eq!(plan.rows[1].contacts.as_ref().unwrap().to_string(), "no");
         assert_eq!(plan.choice.picked(), Some(1));
     }
 
