@@ -440,14 +440,27 @@ pub(crate) mod tests {
 
     fn run(squares: &[(f32, f32, f32, f32, f32)], params: PlanParams) -> Plan {
         let (image, disp, instances) = scene(squares);
+        plan_of(&image, &disp, &instances, params)
+    }
+
+    /// The squares with the `blind`-th one's depths removed.
+    fn run_without_depth(squares: &[(f32, f32, f32, f32, f32)], blind: usize) -> Plan {
+        let (image, mut disp, instances) = scene(squares);
+        for (x, y) in instances[blind].mask.pixels() {
+            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+        }
+        plan_of(&image, &disp, &instances, PlanParams::default())
+    }
+
+    fn plan_of(image: &[u8], disp: &[u16], instances: &[Instance], params: PlanParams) -> Plan {
         let mut planner = Planner::new(params).unwrap();
         let mut plan = Plan::default();
         planner
             .plan(
-                GrayView::new(1280, 1024, &image).unwrap(),
-                &DisparityView::new(1280, 1024, &disp).unwrap(),
+                GrayView::new(1280, 1024, image).unwrap(),
+                &DisparityView::new(1280, 1024, disp).unwrap(),
                 &DownCamera::standard(),
-                &instances,
+                instances,
                 &mut plan,
             )
             .unwrap();
@@ -506,24 +519,13 @@ pub(crate) mod tests {
     /// right camera cannot see it: no depth, but provably lower.
     #[test]
     fn a_face_without_depth_in_the_half_occlusion_does_not_block() {
-        let (image, mut disp, instances) = scene(&[
-            (600.0, 500.0, 40.0, 0.0, 10.0),
-            (616.0, 500.0, 42.0, 0.0, 20.0),
-        ]);
-        for (x, y) in instances[0].mask.pixels() {
-            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
-        }
-        let mut planner = Planner::new(PlanParams::default()).unwrap();
-        let mut plan = Plan::default();
-        planner
-            .plan(
-                GrayView::new(1280, 1024, &image).unwrap(),
-                &DisparityView::new(1280, 1024, &disp).unwrap(),
-                &DownCamera::standard(),
-                &instances,
-                &mut plan,
-            )
-            .unwrap();
+        let plan = run_without_depth(
+            &[
+                (600.0, 500.0, 40.0, 0.0, 10.0),
+                (616.0, 500.0, 42.0, 0.0, 20.0),
+            ],
+            0,
+        );
         assert!(plan.rows[0].face().is_none());
         assert_eq!(plan.rows[1].contacts.as_ref().unwrap().to_string(), "no");
         assert_eq!(plan.choice.picked(), Some(1));
@@ -531,24 +533,13 @@ pub(crate) mod tests {
 
     #[test]
     fn a_face_without_depth_is_flagged_and_in_the_way() {
-        let (image, mut disp, instances) = scene(&[
-            (600.0, 500.0, 42.0, 0.0, 20.0),
-            (645.0, 500.0, 42.0, 0.0, 20.0),
-        ]);
-        for (x, y) in instances[1].mask.pixels() {
-            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
-        }
-        let mut planner = Planner::new(PlanParams::default()).unwrap();
-        let mut plan = Plan::default();
-        planner
-            .plan(
-                GrayView::new(1280, 1024, &image).unwrap(),
-                &DisparityView::new(1280, 1024, &disp).unwrap(),
-                &DownCamera::standard(),
-                &instances,
-                &mut plan,
-            )
-            .unwrap();
+        let plan = run_without_depth(
+            &[
+                (600.0, 500.0, 42.0, 0.0, 20.0),
+                (645.0, 500.0, 42.0, 0.0, 20.0),
+            ],
+            1,
+        );
         assert!(matches!(
             plan.rows[1].status,
             Status::Unpickable(select::Why::NoDepth(_))
