@@ -169,7 +169,10 @@ impl Planner {
                 disparity: [disparity.width(), disparity.height()],
             });
         }
-        self.harris.response(image);
+        // Only candidates inside masks are used: the response inside the
+        // instances' boxes is enough.
+        self.harris
+            .response_in(image, instances.iter().map(|inst| inst.bbox));
         self.harris.candidates(&mut self.candidates);
         corners::assign_to_instances(&self.candidates, instances, &mut self.per_instance);
         plan.rows.clear();

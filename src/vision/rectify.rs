@@ -372,11 +372,14 @@ const FRAC_BITS: u32 = 5;
 const ONE: u32 = 1 << FRAC_BITS;
 
 /// One rectified pixel: the top-left source pixel of its 2 x 2
-/// neighbourhood and the bilinear weights, which sum to 1024.
+/// neighbourhood and the separable bilinear weights `[x0, x1, y0, y1]`,
+/// each pair summing to 32 (all 0, at source 0, where the source lies
+/// outside the image, so that the table walk needs no branch). 8 bytes a
+/// pixel: the walk is bound by reading the table.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Tap {
     src: u32,
-    weights: [u16; 4],
+    weights: [u8; 4],
 }
 
 /// A precomputed rectification of one camera: per frame, a table walk in
@@ -387,9 +390,6 @@ pub struct RemapTable {
     height: usize,
     taps: Vec<Tap>,
 }
-
-/// Marks a rectified pixel whose source lies outside the image.
-const OUTSIDE: u32 = u32::MAX;
 
 impl RemapTable {
     /// `r` rotates camera coordinates into the rectified frame, `p` is the
@@ -427,19 +427,14 @@ impl RemapTable {
                         let x0 = (fx >> FRAC_BITS).min(w as u32 - 2);
                         let y0 = (fy >> FRAC_BITS).min(h as u32 - 2);
                         let (ax, ay) = (fx - (x0 << FRAC_BITS), fy - (y0 << FRAC_BITS));
-                        let weights = [
-                            ((ONE - ax) * (ONE - ay)) as u16,
-                            (ax * (ONE - ay)) as u16,
-                            ((ONE - ax) * ay) as u16,
-                            (ax * ay) as u16,
-                        ];
+                        let weights = [ONE - ax, ax, ONE - ay, ay].map(|v| v as u8);
                         Tap {
                             src: y0 * w as u32 + x0,
                             weights,
                         }
                     }
                     _ => Tap {
-                        src: OUTSIDE,
+                        src: 0,
                         weights: [0; 4],
                     },
                 });
@@ -468,18 +463,22 @@ impl RemapTable {
             "image size does not match the remap table"
         );
         let w = self.width;
+        if w < 2 || self.height < 2 {
+            // No 2 x 2 neighbourhood: every source is outside.
+            dst.fill(0);
+            return;
+        }
         for (out, tap) in dst.iter_mut().zip(&self.taps) {
-            *out = if tap.src == OUTSIDE {
-                0
-            } else {
-                let s = tap.src as usize;
-                let [a, b, c, d] = tap.weights.map(u32::from);
-                let v = a * u32::from(src[s])
-                    + b * u32::from(src[s + 1])
-                    + c * u32::from(src[s + w])
-                    + d * u32::from(src[s + w + 1]);
-                ((v + (ONE * ONE) / 2) >> (2 * FRAC_BITS)) as u8
-            };
+            // One bounds check for the whole neighbourhood.
+            let q = &src[tap.src as usize..][..w + 2];
+            let [x0, x1, y0, y1] = tap.weights.map(u32::from);
+            // The same sum of four products as with the weights multiplied
+            // out (exact in integers).
+            let v = y0 * x0 * u32::from(q[0])
+                + y0 * x1 * u32::from(q[1])
+                + y1 * x0 * u32::from(q[w])
+                + y1 * x1 * u32::from(q[w + 1]);
+            *out = ((v + (ONE * ONE) / 2) >> (2 * FRAC_BITS)) as u8;
         }
     }
 }
