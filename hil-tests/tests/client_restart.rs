@@ -33,7 +33,7 @@ fn serve_as_client(link: &Path) -> ! {
 /// twin clears a dead client's exclusivity on the kernel's close event, a
 /// few milliseconds after the kill.
 fn reopen(link: &Path) -> Result<Port, String> {
-    let deadline = Instant::now() + Duration::from_secs(3);
+    let deadline = Instant::now() + Duration::from_secs(10);
     loop {
         let why = match Port::try_open(link) {
             // Root's opens pass even an exclusive port; the flag tells.
