@@ -76,6 +76,11 @@ inside() {
     mount -t tmpfs tmpfs /run
     mkdir -p $hil/etc-upper $hil/etc-work $hil/units $hil/bin
     cp "$bin" $hil/bin/pickcell
+    # The checkout may lie under a directory masked below (/tmp): take what
+    # the unit needs from it first.
+    mkdir -p $hil/repo
+    cp "$repo/models/segment.onnx" "$repo/config/scenes/ref-10mm.toml" "$repo/config/iceoryx2.toml" \
+        "$repo/systemd/pickcell.service" "$repo/systemd/pickcell-camera.service" $hil/repo/
     mount -t overlay overlay -o lowerdir=/etc,upperdir=$hil/etc-upper,workdir=$hil/etc-work /etc
     for dir in /tmp /var/tmp /var/lib /dev/shm /usr/local/bin; do
         mount -t tmpfs tmpfs "$dir"
@@ -89,12 +94,12 @@ inside() {
     mkdir -p /etc/pickcell $hil/arm
     chown pickcell:pickcell $hil/arm
     write_config
-    install -m 0644 "$repo/models/segment.onnx" /etc/pickcell/segment.onnx
-    install -m 0644 "$repo/config/scenes/ref-10mm.toml" /etc/pickcell/scene.toml
+    install -m 0644 $hil/repo/segment.onnx /etc/pickcell/segment.onnx
+    install -m 0644 $hil/repo/ref-10mm.toml /etc/pickcell/scene.toml
     # Where iceoryx2 looks for its config when the working directory has none.
-    install -D -m 0644 "$repo/config/iceoryx2.toml" /etc/iceoryx2/iceoryx2.toml
+    install -D -m 0644 $hil/repo/iceoryx2.toml /etc/iceoryx2/iceoryx2.toml
 
-    cp "$repo/systemd/pickcell.service" "$repo/systemd/pickcell-camera.service" $hil/units/
+    cp $hil/repo/pickcell.service $hil/repo/pickcell-camera.service $hil/units/
     # Stand-ins for the targets the units depend on; no host unit is visible.
     for target in sysinit basic shutdown multi-user sockets paths timers local-fs; do
         printf '[Unit]\nDescription=test stand-in for %s.target\n' $target > $hil/units/$target.target
