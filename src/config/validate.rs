@@ -31,6 +31,22 @@ fn range<T: PartialOrd + Display>(key: &str, value: T, min: T, max: T) -> Result
     }
 }
 
+/// A cell-frame pose `[x, y, z, r]` (mm, deg) the arm can reach.
+fn reachable_pose(key: &str, [x, y, z, r]: [f64; 4]) -> Result<(), Invalid> {
+    let radius = x.hypot(y);
+    if !(REACH_MM.0..=REACH_MM.1).contains(&radius) {
+        return Err(invalid(
+            key,
+            format!(
+                "({x}, {y}) is {radius:.1} mm from the arm's axis; the arm reaches {} to {} mm",
+                REACH_MM.0, REACH_MM.1
+            ),
+        ));
+    }
+    range(&format!("{key}.z_mm"), z, Z_MM.0, Z_MM.1)?;
+    range(&format!("{key}.r_deg"), r, -90.0, 90.0)
+}
+
 fn not_empty(key: &str, path: &Path) -> Result<(), Invalid> {
     if path.as_os_str().is_empty() {
         Err(invalid(key, "must not be empty".to_owned()))
@@ -225,33 +241,9 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
 
     not_empty("service.state_dir", &c.service.state_dir)?;
 
-    let p = &c.place;
-    let radius = p.x_mm.hypot(p.y_mm);
-    if !(REACH_MM.0..=REACH_MM.1).contains(&radius) {
-        return Err(invalid(
-            "place",
-            format!(
-                "({}, {}) is {radius:.1} mm from the arm's axis; the arm reaches {} to {} mm",
-                p.x_mm, p.y_mm, REACH_MM.0, REACH_MM.1
-            ),
-        ));
-    }
-    range("place.z_mm", p.z_mm, Z_MM.0, Z_MM.1)?;
-    range("place.r_deg", p.r_deg, -90.0, 90.0)?;
-
-    let p = &c.park;
-    let radius = p.x_mm.hypot(p.y_mm);
-    if !(REACH_MM.0..=REACH_MM.1).contains(&radius) {
-        return Err(invalid(
-            "park",
-            format!(
-                "({}, {}) is {radius:.1} mm from the arm's axis; the arm reaches {} to {} mm",
-                p.x_mm, p.y_mm, REACH_MM.0, REACH_MM.1
-            ),
-        ));
-    }
-    range("park.z_mm", p.z_mm, Z_MM.0, Z_MM.1)?;
-    range("park.r_deg", p.r_deg, -90.0, 90.0)?;
+    let (pl, pk) = (&c.place, &c.park);
+    reachable_pose("place", [pl.x_mm, pl.y_mm, pl.z_mm, pl.r_deg])?;
+    reachable_pose("park", [pk.x_mm, pk.y_mm, pk.z_mm, pk.r_deg])?;
 
     let cell = &c.cell;
     range("cell.max_grasp_attempts", cell.max_grasp_attempts, 1, 20)?;
