@@ -39,30 +39,35 @@ const OFFSETS: [(isize, isize); BITS as usize] = {
     table
 };
 
-/// Census of one image row `y` into `out` (`width` codes). The bits are
-/// built in 8 byte planes, one comparison per lane, a loop shape that the
-/// compiler vectorises over x; the planes are then joined into `u64`s.
+/// The codes are handed out as this many planes of 16 bits (plane `b` holds
+/// bits `16 b .. 16 b + 16`): the Hamming kernels work on 16-bit lanes.
+pub const PLANES: usize = 4;
+
+/// Census of one image row `y` into `out`: [`PLANES`] planes of `width`
+/// codes each, one after the other. The bits are built in 8 byte planes,
+/// one comparison per lane, a loop shape that the compiler vectorises over
+/// x; pairs of byte planes are then joined into the 16-bit planes.
 ///
-/// `planes` is scratch space of at least `8 * width` bytes.
+/// `bytes` is scratch space of at least `8 * width` bytes.
 #[inline(always)]
 fn census_row_generic(
     image: &[u8],
     width: usize,
     height: usize,
     y: usize,
-    planes: &mut [u8],
-    out: &mut [u64],
+    bytes: &mut [u8],
+    out: &mut [u16],
 ) {
-    let out = &mut out[..width];
+    let out = &mut out[..PLANES * width];
     out.fill(0);
     if y < HALF_H || y + HALF_H >= height || width <= 2 * HALF_W {
         return;
     }
     let inner = width - 2 * HALF_W;
     let centre = &image[y * width + HALF_W..y * width + HALF_W + inner];
+    bytes[..8 * width].fill(0);
     for (plane_index, group) in OFFSETS.chunks(8).enumerate() {
-        let plane = &mut planes[plane_index * width..plane_index * width + inner];
-        plane.fill(0);
+        let plane = &mut bytes[plane_index * width..plane_index * width + inner];
         for (bit, &(dx, dy)) in group.iter().enumerate() {
             let start = ((y as isize + dy) * width as isize + HALF_W as isize + dx) as usize;
             let neighbour = &image[start..start + inner];
@@ -71,40 +76,42 @@ fn census_row_generic(
             }
         }
     }
-    let plane_count = OFFSETS.len().div_ceil(8);
-    for (i, code) in out[HALF_W..HALF_W + inner].iter_mut().enumerate() {
-        let mut bytes = [0u8; 8];
-        for (k, byte) in bytes.iter_mut().enumerate().take(plane_count) {
-            *byte = planes[k * width + i];
+    for (b, plane) in out.chunks_exact_mut(width).enumerate() {
+        let (low, high) = (
+            &bytes[2 * b * width..][..inner],
+            &bytes[(2 * b + 1) * width..][..inner],
+        );
+        for ((code, &l), &h) in plane[HALF_W..HALF_W + inner].iter_mut().zip(low).zip(high) {
+            *code = u16::from(l) | u16::from(h) << 8;
         }
-        *code = u64::from_le_bytes(bytes);
     }
 }
 
-/// Census of row `y` of a `width` x `height` grey image, using the fastest
-/// instruction set the CPU has (the result is the same on every path).
+/// Census of row `y` of a `width` x `height` grey image into `out`
+/// ([`PLANES`] planes of `width`), using the fastest instruction set the CPU
+/// has (the result is the same on every path). `bytes`: scratch of `8 * width`.
 pub fn census_row(
     image: &[u8],
     width: usize,
     height: usize,
     y: usize,
-    planes: &mut [u8],
-    out: &mut [u64],
+    bytes: &mut [u8],
+    out: &mut [u16],
 ) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx512bw") {
             // SAFETY: AVX-512 BW is present, checked just above.
-            unsafe { census_row_avx512(image, width, height, y, planes, out) };
+            unsafe { census_row_avx512(image, width, height, y, bytes, out) };
             return;
         }
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present, checked just above.
-            unsafe { census_row_avx2(image, width, height, y, planes, out) };
+            unsafe { census_row_avx2(image, width, height, y, bytes, out) };
             return;
         }
     }
-    census_row_generic(image, width, height, y, planes, out);
+    census_row_generic(image, width, height, y, bytes, out);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -114,10 +121,10 @@ fn census_row_avx512(
     width: usize,
     height: usize,
     y: usize,
-    planes: &mut [u8],
-    out: &mut [u64],
+    bytes: &mut [u8],
+    out: &mut [u16],
 ) {
-    census_row_generic(image, width, height, y, planes, out);
+    census_row_generic(image, width, height, y, bytes, out);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -127,10 +134,10 @@ fn census_row_avx2(
     width: usize,
     height: usize,
     y: usize,
-    planes: &mut [u8],
-    out: &mut [u64],
+    bytes: &mut [u8],
+    out: &mut [u16],
 ) {
-    census_row_generic(image, width, height, y, planes, out);
+    census_row_generic(image, width, height, y, bytes, out);
 }
 
 #[cfg(test)]
@@ -144,14 +151,19 @@ mod tests {
         // One darker pixel right of the centre (6, 4), one brighter above.
         image[4 * w + 7] = 10;
         image[3 * w + 6] = 200;
-        let mut planes = vec![0; 8 * w];
-        let mut out = vec![0; w];
-        census_row(&image, w, h, 4, &mut planes, &mut out);
+        let mut bytes = vec![0; 8 * w];
+        let mut out = vec![0; PLANES * w];
+        census_row(&image, w, h, 4, &mut bytes, &mut out);
+        let code = |x: usize| -> u64 {
+            (0..PLANES)
+                .map(|b| u64::from(out[b * w + x]) << (16 * b))
+                .sum()
+        };
         let bit_right = OFFSETS.iter().position(|&o| o == (1, 0)).unwrap();
-        assert_eq!(out[6], 1u64 << bit_right);
+        assert_eq!(code(6), 1u64 << bit_right);
         // The darker pixel itself sees every neighbour brighter: no bit.
-        assert_eq!(out[7], 0);
-        assert_eq!(out[0], 0, "border pixels have code 0");
+        assert_eq!(code(7), 0);
+        assert_eq!(code(0), 0, "border pixels have code 0");
         assert_eq!(BITS, 62);
     }
 
@@ -159,12 +171,12 @@ mod tests {
     fn vectorised_and_plain_census_agree() {
         let (w, h) = (37, 11);
         let image: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
-        let mut planes = vec![0; 8 * w];
+        let mut bytes = vec![0; 8 * w];
         for y in 0..h {
-            let mut a = vec![0; w];
-            let mut b = vec![0; w];
-            census_row(&image, w, h, y, &mut planes, &mut a);
-            census_row_generic(&image, w, h, y, &mut planes, &mut b);
+            let mut a = vec![0; PLANES * w];
+            let mut b = vec![0; PLANES * w];
+            census_row(&image, w, h, y, &mut bytes, &mut a);
+            census_row_generic(&image, w, h, y, &mut bytes, &mut b);
             assert_eq!(a, b);
         }
     }

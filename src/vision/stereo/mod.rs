@@ -107,10 +107,13 @@ pub enum Resolution {
     Half,
 }
 
-/// Number of aggregation paths.
+/// Aggregation paths.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Paths {
+    /// Left to right, right to left, from above and from above-left: one
+    /// pass down the image.
     Four,
+    /// All eight neighbours: a pass down and a pass up.
     Eight,
 }
 
@@ -187,9 +190,14 @@ impl BandWorker {
     fn run(&mut self, left: &[u8], right: &[u8], mine: &mut [u16]) {
         let (g, overlap) = (&self.geometry, self.params.overlap_rows);
         let (a, b) = self.rows;
+        // Four paths all come from above; eight also come from below.
+        let below = match self.params.paths {
+            Paths::Four => 0,
+            Paths::Eight => overlap,
+        };
         let (ys, ye) = (
             a.saturating_sub(overlap).max(g.roi.y0),
-            (b + overlap).min(g.roi.y1),
+            (b + below).min(g.roi.y1),
         );
         dispatch(
             self.backend,
@@ -320,7 +328,7 @@ impl StereoMatcher {
                     workspace: sgm::Workspace::new(
                         &geometry,
                         b - a + 2 * params.overlap_rows,
-                        params.paths,
+                        &params,
                     ),
                 }
             })
@@ -459,7 +467,7 @@ fn dispatch(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt,bmi1")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn band_avx2(
     g: &sgm::Geometry,
@@ -472,14 +480,14 @@ unsafe fn band_avx2(
     out_start: usize,
     out: &mut [u16],
 ) {
-    // SAFETY: this function only runs where AVX2 was detected.
+    // SAFETY: this function only runs where AVX2, POPCNT and BMI1 were detected.
     unsafe {
         sgm::match_band::<simd::Avx2>(g, params, ws, left, right, y_start, y_end, out_start, out)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512bitalg,avx2")]
+#[target_feature(enable = "avx512f,avx512bw,avx512bitalg,avx2,popcnt,bmi1")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn band_avx512(
     g: &sgm::Geometry,
@@ -492,7 +500,8 @@ unsafe fn band_avx512(
     out_start: usize,
     out: &mut [u16],
 ) {
-    // SAFETY: this function only runs where AVX-512 F, BW and BITALG were detected.
+    // SAFETY: this function only runs where AVX-512 F, BW and BITALG, POPCNT
+    // and BMI1 were detected.
     unsafe {
         sgm::match_band::<simd::Avx512>(g, params, ws, left, right, y_start, y_end, out_start, out)
     }

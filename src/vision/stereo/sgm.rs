@@ -4,7 +4,8 @@
 //! [`PAD_COST`] more), path costs are u16:
 //! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
 //!
-//! Two passes over the band:
+//! With four paths (left to right, right to left, from above, from above
+//! left), one pass down the band: see [`one_pass`]. With eight, two passes:
 //! - downwards: the paths from the row above (vertical, plus both
 //!   diagonals with 8 paths), each stored in one byte per cost into the
 //!   volume `down`. A path cost is at most `C + P2 <= 62 + 193 = 255`, so the
@@ -57,11 +58,12 @@ impl Geometry {
 /// The buffers of one worker, sized once for its band of rows.
 pub struct Workspace {
     rows: usize,
-    census_left: Vec<u64>,
+    /// Per row, the [`census::PLANES`] planes of the left codes.
+    census_left: Vec<u16>,
     /// Per row, four planes of 16 bits of the right codes, each row reversed
     /// (see [`cost_row`]) and followed by `dp` zeros.
     census_right_rev: Vec<u16>,
-    census_tmp: Vec<u64>,
+    census_tmp: Vec<u16>,
     planes: Vec<u8>,
     /// [`PAD_COST`] on the padding lanes of a disparity vector, else 0.
     pad: Vec<u16>,
@@ -74,44 +76,64 @@ pub struct Workspace {
     vertical_cur: Vec<u16>,
     vertical_prev_min: Vec<u16>,
     vertical_cur_min: Vec<u16>,
-    right_disp: Vec<i32>,
-    right_cost: Vec<u16>,
+    right: RightWinners,
+    /// Per minimum cost `m`, the uniqueness bound `ceil(m * 100 / (100 - u))`
+    /// (see [`decide_pixel`]; a table, not a division per pixel).
+    below: Vec<u16>,
 }
 
 /// Row directions of the vertical paths: the column offset of the
 /// predecessor in the previous row.
 fn vertical_dirs(paths: super::Paths) -> &'static [isize] {
     match paths {
-        super::Paths::Four => &[0],
+        super::Paths::Four => &ONE_PASS_DIRS,
         super::Paths::Eight => &[-1, 0, 1],
     }
 }
 
 impl Workspace {
     /// Buffers for up to `rows` rows (band plus overlap).
-    pub fn new(geometry: &Geometry, rows: usize, paths: super::Paths) -> Workspace {
+    pub fn new(geometry: &Geometry, rows: usize, params: &StereoParams) -> Workspace {
+        let paths = params.paths;
         let (w, dp, rw) = (geometry.width, geometry.padded(), geometry.roi_width());
         let dirs = vertical_dirs(paths).len();
         let d = geometry.count();
         Workspace {
             rows,
-            census_left: vec![0; rows * w],
+            census_left: vec![0; rows * PLANES * w],
             census_right_rev: vec![0; rows * PLANES * (w + dp)],
-            census_tmp: vec![0; w],
+            census_tmp: vec![0; PLANES * w],
             planes: vec![0; 8 * w],
             pad: (0..dp).map(|k| if k < d { 0 } else { PAD_COST }).collect(),
             cost: vec![0; GROUP * rw * dp],
-            down: vec![0; rows * dirs * rw * dp],
+            // Only the two-pass kernel keeps the downward paths.
+            down: match paths {
+                super::Paths::Four => Vec::new(),
+                super::Paths::Eight => vec![0; rows * dirs * rw * dp],
+            },
             total: vec![0; GROUP * rw * dp],
             horizontal: vec![0; 2 * GROUP * dp],
             vertical_prev: guarded_slots(dirs * (rw + 2), dp),
             vertical_cur: guarded_slots(dirs * (rw + 2), dp),
             vertical_prev_min: vec![0; dirs * (rw + 2)],
             vertical_cur_min: vec![0; dirs * (rw + 2)],
-            right_disp: vec![0; w],
-            right_cost: vec![0; w],
+            right: RightWinners::new(w),
+            below: uniqueness_bounds(params),
         }
     }
+}
+
+/// [`Workspace::below`]: one bound per possible minimum sum, that is up to
+/// the number of paths times the largest path cost.
+fn uniqueness_bounds(params: &StereoParams) -> Vec<u16> {
+    let paths = match params.paths {
+        super::Paths::Four => 4,
+        super::Paths::Eight => 8,
+    };
+    let keep = 100 - u32::from(params.uniqueness_percent.min(99));
+    (0..=paths * u32::from(census::BITS + MAX_P2))
+        .map(|m| (m * 100).div_ceil(keep).min(u32::from(u16::MAX)) as u16)
+        .collect()
 }
 
 /// u16::MAX elements before every vertical-path slot (and after the last):
@@ -134,65 +156,96 @@ fn reset_guarded(v: &mut [u16], dp: usize) {
     }
 }
 
-/// One path step for one pixel: reads the predecessor's costs `prev`
-/// (whose minimum is `prev_min`), writes this pixel's into `cur` (may be
-/// `prev`: every vector is read before it is overwritten) and hands each
-/// vector of them, with its offset, to `emit`. Returns their minimum.
-///
-/// # Safety
-/// All pointers valid for `dp` elements, `dp` a multiple of `L::N`; with
-/// `guarded`, `prev[-1]` and `prev[dp]` are readable and u16::MAX (this
-/// reads the neighbours from memory instead of shuffling; not for `cur ==
-/// prev`, where the loads would wait on the stores just made).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn step<L: Lanes>(
-    cost: *const u16,
+/// One path through one pixel: where its predecessor's costs are and
+/// where this pixel's go.
+#[derive(Clone, Copy)]
+struct PathStep {
+    /// The predecessor's `dp` costs; with `guarded`, `prev[-1]` and
+    /// `prev[dp]` are readable and u16::MAX (the d - 1 and d + 1 neighbours
+    /// are then read from memory instead of shuffled; not where `cur ==
+    /// prev`, where the loads would wait on the stores just made).
     prev: *const u16,
+    /// The minimum of `prev`.
     prev_min: u16,
+    /// This pixel's `dp` costs (may be `prev`: every vector is read before
+    /// it is overwritten).
     cur: *mut u16,
     guarded: bool,
+}
+
+/// `M` path steps through one pixel with matching costs `cost`, vector by
+/// vector: each path's new costs are stored, and their sum over the paths
+/// is handed to `emit` with its offset. Returns each path's minimum.
+/// Several paths in one loop share the cost loads and the sum, and give the
+/// CPU independent dependency chains.
+///
+/// # Safety
+/// All pointers valid for `dp` elements, `dp` a multiple of `L::N`, and the
+/// guards as [`PathStep::guarded`] describes.
+#[inline(always)]
+unsafe fn steps<L: Lanes, const M: usize>(
+    cost: *const u16,
+    paths: &[PathStep; M],
     mut emit: impl FnMut(usize, L::V),
     dp: usize,
     p1: u16,
     p2: u16,
-) -> u16 {
+) -> [u16; M] {
+    // Plain loops, not `array::map`: a closure run by `map` is compiled
+    // without the caller's target features, so the intrinsics in it would
+    // become function calls.
     let n = dp / L::N;
-    let pm = L::splat(prev_min);
-    let cap = L::splat(prev_min.saturating_add(p2));
-    let p1 = L::splat(p1);
     let sentinel = L::splat(u16::MAX);
-    let mut new_min = sentinel;
-    let mut before = sentinel;
+    let (mut pm, mut cap, mut here) = ([sentinel; M], [sentinel; M], [sentinel; M]);
+    for (m, p) in paths.iter().enumerate() {
+        pm[m] = L::splat(p.prev_min);
+        cap[m] = L::splat(p.prev_min.saturating_add(p2));
+        // SAFETY: prev holds dp >= N elements.
+        here[m] = unsafe { L::load(p.prev) };
+    }
+    let p1 = L::splat(p1);
+    let mut new_min = [sentinel; M];
+    let mut before = [sentinel; M];
     // SAFETY: every offset below is < dp, the caller's bound.
     unsafe {
-        let mut here = L::load(prev);
         for k in 0..n {
-            let after = if k + 1 < n {
-                L::load(prev.add((k + 1) * L::N))
-            } else {
-                sentinel
-            };
-            let neighbours = if guarded {
-                let at = prev.add(k * L::N);
-                L::min(L::load(at.sub(1)), L::load(at.add(1)))
-            } else {
-                L::min(L::shift_up(before, here), L::shift_down(here, after))
-            };
-            // Every term is >= prev_min, so the subtraction cannot wrap.
-            let best = L::min(L::min(here, L::adds(neighbours, p1)), cap);
-            let value = L::add(L::load(cost.add(k * L::N)), L::sub(best, pm));
-            L::store(cur.add(k * L::N), value);
-            emit(k * L::N, value);
-            new_min = L::min(new_min, value);
-            before = here;
-            here = after;
+            let c = L::load(cost.add(k * L::N));
+            let mut sum = L::splat(0);
+            for (m, p) in paths.iter().enumerate() {
+                let after = if k + 1 < n {
+                    L::load(p.prev.add((k + 1) * L::N))
+                } else {
+                    sentinel
+                };
+                let neighbours = if p.guarded {
+                    let at = p.prev.add(k * L::N);
+                    L::min(L::load(at.sub(1)), L::load(at.add(1)))
+                } else {
+                    L::min(
+                        L::shift_up(before[m], here[m]),
+                        L::shift_down(here[m], after),
+                    )
+                };
+                // Every term is >= prev_min, so the subtraction cannot wrap.
+                let best = L::min(L::min(here[m], L::adds(neighbours, p1)), cap[m]);
+                let value = L::add(c, L::sub(best, pm[m]));
+                L::store(p.cur.add(k * L::N), value);
+                sum = L::add(sum, value);
+                new_min[m] = L::min(new_min[m], value);
+                before[m] = here[m];
+                here[m] = after;
+            }
+            emit(k * L::N, sum);
         }
     }
-    L::hmin(new_min)
+    let mut mins = [0; M];
+    for m in 0..M {
+        mins[m] = L::hmin(new_min[m]);
+    }
+    mins
 }
 
-/// `emit` for [`step`]: add the vector to `dp` u16 at `sum`.
+/// `emit` for [`steps`]: add the vector to `dp` u16 at `sum`.
 ///
 /// # Safety
 /// `sum` valid for the offsets `step` hands out.
@@ -202,17 +255,16 @@ unsafe fn add_into<L: Lanes>(sum: *mut u16) -> impl FnMut(usize, L::V) {
     move |o, v| unsafe { L::store(sum.add(o), L::add(L::load(sum.add(o)), v)) }
 }
 
-/// The census codes are split into this many planes of 16 bits.
-const PLANES: usize = 4;
+use census::PLANES;
 
-/// Matching costs of band row `r` for every ROI pixel into row `slot` of
+/// Matching costs of band row `r` for every ROI pixel (`dp` = `g.padded()` each) into row `slot` of
 /// `cost`; the padding lanes get [`PAD_COST`] on top of their Hamming
 /// distance.
 #[inline(always)]
-unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: usize) {
-    let (w, dp, d) = (g.width, g.padded(), g.count());
+unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: usize, dp: usize) {
+    let (w, d) = (g.width, g.count());
     let stride = w + dp;
-    let left = &ws.census_left[r * w..(r + 1) * w];
+    let left = &ws.census_left[r * PLANES * w..(r + 1) * PLANES * w];
     let right = &ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
     let pad = ws.pad.as_ptr();
     let cost = &mut ws.cost[slot * g.roi_width() * dp..(slot + 1) * g.roi_width() * dp];
@@ -221,8 +273,11 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
         // w - 1 - x + dmin + k, so the band is one contiguous run.
         let start = w - 1 - x + usize::from(g.band.dmin);
         let out = cost[i * dp..(i + 1) * dp].as_mut_ptr();
-        let code = left[x];
-        let planes = [0, 1, 2, 3].map(|b| L::splat((code >> (16 * b)) as u16));
+        // Not `array::map`: see [`steps`].
+        let mut planes = [L::splat(0); PLANES];
+        for (b, plane) in planes.iter_mut().enumerate() {
+            *plane = L::splat(left[b * w + x]);
+        }
         for k in (0..dp / L::N).map(|k| k * L::N) {
             debug_assert!((PLANES - 1) * stride + start + k + L::N <= right.len());
             // SAFETY: start + dp <= stride (the ROI keeps x >= dmax - 1), so
@@ -258,13 +313,16 @@ fn census_rows(
             h,
             y,
             &mut ws.planes,
-            &mut ws.census_left[r * w..(r + 1) * w],
+            &mut ws.census_left[r * PLANES * w..(r + 1) * PLANES * w],
         );
         census::census_row(right, w, h, y, &mut ws.planes, &mut ws.census_tmp);
         let rev = &mut ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
-        for (b, plane) in rev.chunks_exact_mut(stride).enumerate() {
-            for (dst, src) in plane.iter_mut().zip(ws.census_tmp.iter().rev()) {
-                *dst = (src >> (16 * b)) as u16;
+        for (plane, codes) in rev
+            .chunks_exact_mut(stride)
+            .zip(ws.census_tmp.chunks_exact(w))
+        {
+            for (dst, &src) in plane.iter_mut().zip(codes.iter().rev()) {
+                *dst = src;
             }
             plane[w..].fill(0);
         }
@@ -296,10 +354,201 @@ pub unsafe fn match_band<L: Lanes>(
         "band of {rows} rows exceeds its workspace of {}",
         ws.rows
     );
+    census_rows(g, ws, left, right, y_start, y_end);
+    // SAFETY: the caller's contract.
+    unsafe {
+        match params.paths {
+            // The common padded band widths as constants: the compiler then
+            // unrolls the loops over a pixel's vectors.
+            super::Paths::Four => match g.padded() {
+                64 => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, 64),
+                128 => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, 128),
+                dp => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, dp),
+            },
+            super::Paths::Eight => two_pass::<L>(g, params, ws, rows, y_start, out_start, out),
+        }
+    }
+}
+
+/// Four paths in one pass down the band. Per row, a sweep from left to
+/// right runs the paths from above and from above-left and the
+/// left-to-right path, and stores their sum; a sweep back adds the
+/// right-to-left path and decides each pixel as soon as its sum is
+/// complete. Nothing is kept between rows but the previous row's vertical
+/// paths.
+///
+/// Both horizontal paths are chains from pixel to pixel whose latency
+/// (the step, then the minimum over d for the next step) exceeds the work
+/// of one pixel, so the sweep back over row r - 1 runs in the same loop as
+/// the sweep across row r, from the other end: two independent chains.
+///
+/// # Safety
+/// The CPU supports the instructions of `L`; the census rows are computed.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn one_pass<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    ws: &mut Workspace,
+    rows: usize,
+    y_start: usize,
+    out_start: usize,
+    out: &mut [u16],
+    dp: usize,
+) {
+    debug_assert_eq!(dp, g.padded());
+    let (rw, w) = (g.roi_width(), g.width);
+    let (p1, p2) = (params.p1, params.p2);
+    let out_rows = out.len() / w;
+    let slot = dp + GUARD;
+    let dir_slots = rw + 2;
+    // Rows above the output only warm up the vertical paths.
+    let decides = |r: usize| {
+        let y = y_start + r;
+        y >= out_start && y - out_start < out_rows
+    };
+    reset_guarded(&mut ws.vertical_prev, dp);
+    ws.vertical_prev_min.fill(0);
+    for r in 0..=rows {
+        // Across row r (cost and sum slot r % 2), back over row r - 1.
+        let across = r < rows;
+        let back = r > 0 && decides(r - 1);
+        let along = across && decides(r);
+        if across {
+            // SAFETY: the CPU supports L (the caller's contract).
+            unsafe { cost_row::<L>(g, ws, r, r % 2, dp) };
+        }
+        let plane = rw * dp;
+        let (cost_a, cost_b) = (
+            ws.cost[(r % 2) * plane..].as_ptr(),
+            ws.cost[((r + 1) % 2) * plane..].as_ptr(),
+        );
+        let total = ws.total.as_mut_ptr();
+        let (total_a, total_b) = (
+            total.wrapping_add((r % 2) * plane),
+            total.wrapping_add(((r + 1) % 2) * plane),
+        );
+        ws.horizontal[..2 * dp].fill(0);
+        let (h_a, h_b) = (ws.horizontal.as_mut_ptr(), ws.horizontal[dp..].as_mut_ptr());
+        let (mut min_a, mut min_b) = (0, 0);
+        let (prev, cur) = (ws.vertical_prev.as_ptr(), ws.vertical_cur.as_mut_ptr());
+        let (prev_min, cur_min) = (&ws.vertical_prev_min, &mut ws.vertical_cur_min);
+        let mut back_row = if back {
+            let y = y_start + r - 1 - out_start;
+            let row = &mut out[y * w..(y + 1) * w];
+            row.fill(INVALID_DISPARITY);
+            ws.right.reset();
+            Some(row)
+        } else {
+            None
+        };
+        for i in 0..rw {
+            if across {
+                // Slot 0 stays zero: a path starting at the edge.
+                let vertical = |k: usize, dx: isize| {
+                    let from = k * dir_slots + (i as isize + 1 + dx) as usize;
+                    // SAFETY: from and i + 1 are < rw + 2 guarded slots of direction k.
+                    unsafe {
+                        PathStep {
+                            prev: prev.add(from * slot + GUARD),
+                            prev_min: prev_min[from],
+                            cur: cur.add((k * dir_slots + i + 1) * slot + GUARD),
+                            guarded: true,
+                        }
+                    }
+                };
+                let (above, above_left) =
+                    (vertical(0, ONE_PASS_DIRS[0]), vertical(1, ONE_PASS_DIRS[1]));
+                let o = i * dp;
+                // SAFETY: pixel i's dp costs and sums lie inside their rows;
+                // h_a holds dp.
+                let mins = unsafe {
+                    if along {
+                        let left = PathStep {
+                            prev: h_a,
+                            prev_min: min_a,
+                            cur: h_a,
+                            guarded: false,
+                        };
+                        let [a, b, c] = steps::<L, 3>(
+                            cost_a.add(o),
+                            &[above, above_left, left],
+                            |k, v| L::store(total_a.add(o + k), v),
+                            dp,
+                            p1,
+                            p2,
+                        );
+                        min_a = c;
+                        [a, b]
+                    } else {
+                        steps::<L, 2>(cost_a.add(o), &[above, above_left], |_, _| {}, dp, p1, p2)
+                    }
+                };
+                cur_min[i + 1] = mins[0];
+                cur_min[dir_slots + i + 1] = mins[1];
+            }
+            if let Some(row) = &mut back_row {
+                let i = rw - 1 - i;
+                let (o, x) = (i * dp, g.roi.x0 + i);
+                let right_path = PathStep {
+                    prev: h_b,
+                    prev_min: min_b,
+                    cur: h_b,
+                    guarded: false,
+                };
+                // SAFETY: as above; h_b holds dp.
+                unsafe {
+                    [min_b] = steps::<L, 1>(
+                        cost_b.add(o),
+                        &[right_path],
+                        add_into::<L>(total_b.add(o)),
+                        dp,
+                        p1,
+                        p2,
+                    );
+                    row[x] = decide_pixel::<L>(
+                        g,
+                        params,
+                        total_b.add(o),
+                        dp,
+                        x,
+                        &ws.below,
+                        &mut ws.right,
+                        true,
+                    );
+                }
+            }
+        }
+        if let Some(row) = back_row {
+            lr_check(g, params, &ws.right, row);
+        }
+        if across {
+            swap_vertical(ws);
+        }
+    }
+}
+
+/// Column offsets of the vertical paths of [`one_pass`]: from the pixel
+/// above, and from the one above-left.
+const ONE_PASS_DIRS: [isize; 2] = [0, -1];
+
+/// Eight paths in two passes over the band (see the module docs).
+///
+/// # Safety
+/// The CPU supports the instructions of `L`; the census rows are computed.
+#[inline(always)]
+unsafe fn two_pass<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    ws: &mut Workspace,
+    rows: usize,
+    y_start: usize,
+    out_start: usize,
+    out: &mut [u16],
+) {
     let (dp, rw) = (g.padded(), g.roi_width());
     let (p1, p2) = (params.p1, params.p2);
     let dirs = vertical_dirs(params.paths);
-    census_rows(g, ws, left, right, y_start, y_end);
     let plane = rw * dp;
     let row_bytes = dirs.len() * plane;
 
@@ -308,7 +557,7 @@ pub unsafe fn match_band<L: Lanes>(
     ws.vertical_prev_min.fill(0);
     for r in 0..rows {
         // SAFETY: the CPU supports L (the caller's contract).
-        unsafe { cost_row::<L>(g, ws, r, 0) };
+        unsafe { cost_row::<L>(g, ws, r, 0, dp) };
         for (k, &dx) in dirs.iter().enumerate() {
             let down = ws.down[r * row_bytes + k * plane..][..plane].as_mut_ptr();
             vertical_path::<L>(ws, 0, k, dx, rw, dp, p1, p2, |i, o, v| {
@@ -331,7 +580,7 @@ pub unsafe fn match_band<L: Lanes>(
         for q in 0..group {
             let r = top - 1 - q;
             // SAFETY: as above.
-            unsafe { cost_row::<L>(g, ws, r, q) };
+            unsafe { cost_row::<L>(g, ws, r, q, dp) };
             let down = &ws.down[r * row_bytes..(r + 1) * row_bytes];
             let total = ws.total[q * plane..(q + 1) * plane].as_mut_ptr();
             for j in (0..plane).step_by(L::N) {
@@ -397,12 +646,15 @@ fn horizontal<L: Lanes, const G: usize>(
                 // rows of rw vectors of dp; horizontal holds 2 * GROUP.
                 unsafe {
                     let hp = h.add((2 * q + c) * dp);
-                    *m = step::<L>(
+                    let path = PathStep {
+                        prev: hp,
+                        prev_min: *m,
+                        cur: hp,
+                        guarded: false,
+                    };
+                    [*m] = steps::<L, 1>(
                         cost.add(o),
-                        hp,
-                        *m,
-                        hp,
-                        false,
+                        &[path],
                         add_into::<L>(total.add(o)),
                         dp,
                         p1,
@@ -444,13 +696,16 @@ fn vertical_path<L: Lanes>(
         let from = (i as isize + 1 + dx) as usize;
         // SAFETY: from and i + 1 are < rw + 2 guarded slots; the cost row
         // holds rw vectors of dp.
-        cur_min[i + 1] = unsafe {
-            step::<L>(
+        let path = PathStep {
+            prev: unsafe { prev.as_ptr().add(from * slot + GUARD) },
+            prev_min: prev_min[from],
+            cur: unsafe { cur.as_mut_ptr().add((i + 1) * slot + GUARD) },
+            guarded: true,
+        };
+        [cur_min[i + 1]] = unsafe {
+            steps::<L, 1>(
                 cost.as_ptr().add(i * dp),
-                prev.as_ptr().add(from * slot + GUARD),
-                prev_min[from],
-                cur.as_mut_ptr().add((i + 1) * slot + GUARD),
-                true,
+                &[path],
                 |o, v| emit(i, o, v),
                 dp,
                 p1,
@@ -466,21 +721,138 @@ fn swap_vertical(ws: &mut Workspace) {
     std::mem::swap(&mut ws.vertical_prev_min, &mut ws.vertical_cur_min);
 }
 
-/// Lane indices 0, 1, 2, ...
-static IOTA: [u16; super::simd::MAX_LANES] = {
-    let mut t = [0; super::simd::MAX_LANES];
-    let mut i = 0;
-    while i < t.len() {
-        t[i] = i as u16;
-        i += 1;
-    }
-    t
-};
-
 /// Winner-take-all with uniqueness and subpixel refinement on the complete
-/// sums of one row (row `slot` of `total`), then the left-right check (as OpenCV's SGBM does
-/// it: the right disparity of a column is the best left match landing on
-/// it). Writes one full-width image row.
+/// sums `s` (`dp` costs) of the pixel in column `x`; also enters the
+/// pixel's match into the right image's winners for [`lr_check`] (as
+/// OpenCV's SGBM does it: the right disparity of a column is the best left
+/// match landing on it, the lowest such `x` on ties; `backward` says the
+/// row is walked from right to left). Returns the disparity in 1/16 px.
+///
+/// # Safety
+/// `s` valid for `dp` reads.
+#[inline(always)]
+unsafe fn decide_pixel<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    s: *const u16,
+    dp: usize,
+    x: usize,
+    below: &[u16],
+    right: &mut RightWinners,
+    backward: bool,
+) -> u16 {
+    let d = g.count();
+    let dmin = i32::from(g.band.dmin);
+    let uniqueness = params.uniqueness_percent;
+    // SAFETY: every offset below is < dp, the caller's bound.
+    let at = |k: usize| unsafe { L::load(s.add(k)) };
+    let mut vmin = L::splat(u16::MAX);
+    for k in (0..dp / L::N).map(|k| k * L::N) {
+        vmin = L::min(vmin, at(k));
+    }
+    let min_cost = L::hmin(vmin);
+    // The first lane holding the minimum, without a data-dependent
+    // branch: later vectors first, so the lowest index stays.
+    let mut best = 0;
+    for k in (0..dp / L::N).rev().map(|k| k * L::N) {
+        let lane = L::first_eq(at(k), min_cost);
+        best = if lane < L::N { k + lane } else { best };
+    }
+    // Parabola neighbours (clamped into the band's vectors).
+    // SAFETY: both indices are < dp.
+    let (sp, sn) = unsafe {
+        (
+            *s.add(best.saturating_sub(1)),
+            *s.add((best + 1).min(dp - 1)),
+        )
+    };
+    // Unique: no cost at least two disparities away from the best with
+    // `cost * (100 - u) < min_cost * 100`, i.e. below `ceil(min_cost * 100
+    // / (100 - u))`. Count all lanes below that, then take off best - 1,
+    // best and best + 1 (the padding lanes are far above it).
+    let unique = uniqueness == 0 || {
+        let below = below
+            .get(usize::from(min_cost))
+            .copied()
+            .unwrap_or(u16::MAX);
+        let mut count = 0;
+        for k in (0..dp / L::N).map(|k| k * L::N) {
+            count += L::count_below(at(k), below);
+        }
+        let near = u32::from(min_cost < below)
+            + u32::from(best > 0 && sp < below)
+            + u32::from(best + 1 < dp && sn < below);
+        count == near
+    };
+    let xr = x - (usize::from(g.band.dmin) + best);
+    let held = right.cost[xr];
+    let take = unique && (min_cost < held || (backward && min_cost == held));
+    right.cost[xr] = if take { min_cost } else { held };
+    right.disp[xr] = if take {
+        dmin + best as i32
+    } else {
+        right.disp[xr]
+    };
+    // Parabola through the neighbours, where both are real disparities.
+    let (sp, sn, sc) = (i32::from(sp), i32::from(sn), i32::from(min_cost));
+    let denom2 = (sp + sn - 2 * sc).max(1);
+    let offset = ((sp - sn) * 16 + denom2) / (denom2 * 2);
+    let inner = best > 0 && best + 1 < d;
+    let d16 = (dmin + best as i32) * 16 + if inner { offset } else { 0 };
+    if unique {
+        d16 as u16
+    } else {
+        INVALID_DISPARITY
+    }
+}
+
+/// The best left match landing on each right column of the current row.
+struct RightWinners {
+    disp: Vec<i32>,
+    cost: Vec<u16>,
+}
+
+impl RightWinners {
+    fn new(width: usize) -> RightWinners {
+        RightWinners {
+            disp: vec![-1; width],
+            cost: vec![u16::MAX; width],
+        }
+    }
+
+    fn reset(&mut self) {
+        self.disp.fill(-1);
+        self.cost.fill(u16::MAX);
+    }
+}
+
+/// The left-right check on one decided image row.
+fn lr_check(g: &Geometry, params: &StereoParams, right: &RightWinners, row: &mut [u16]) {
+    let Some(max_diff) = params.lr_max_diff else {
+        return;
+    };
+    let (max_diff, dmin) = (i32::from(max_diff), i32::from(g.band.dmin));
+    let width = g.width as i32;
+    let right = &right.disp;
+    let consistent = |xr: i32, d: i32| {
+        !(0..width).contains(&xr)
+            || right[xr as usize] < dmin
+            || (right[xr as usize] - d).abs() <= max_diff
+    };
+    for (x, d) in row.iter_mut().enumerate().take(g.roi.x1).skip(g.roi.x0) {
+        if *d == INVALID_DISPARITY {
+            continue;
+        }
+        let (lo, hi) = (i32::from(*d) >> 4, (i32::from(*d) + 15) >> 4);
+        if !consistent(x as i32 - lo, lo) && !consistent(x as i32 - hi, hi) {
+            *d = INVALID_DISPARITY;
+        }
+    }
+}
+
+/// Winner-take-all, uniqueness, subpixel and the left-right check on the
+/// complete sums of one row (row `slot` of `total`), left to right. Writes
+/// one full-width image row.
 #[inline(always)]
 fn decide_row<L: Lanes>(
     g: &Geometry,
@@ -489,89 +861,25 @@ fn decide_row<L: Lanes>(
     slot: usize,
     row: &mut [u16],
 ) {
-    let (dp, rw, d) = (g.padded(), g.roi_width(), g.count());
-    let dmin = i32::from(g.band.dmin);
+    let (dp, rw) = (g.padded(), g.roi_width());
     let sum = &ws.total[slot * rw * dp..(slot + 1) * rw * dp];
     row.fill(INVALID_DISPARITY);
-    ws.right_disp.fill(-1);
-    ws.right_cost.fill(u16::MAX);
-    let uniqueness = u32::from(params.uniqueness_percent);
+    ws.right.reset();
     for i in 0..rw {
-        let s = &sum[i * dp..(i + 1) * dp];
-        let mut vmin = L::splat(u16::MAX);
-        for k in (0..dp / L::N).map(|k| k * L::N) {
-            // SAFETY: k + N <= dp = s.len().
-            vmin = L::min(vmin, unsafe { L::load(s.as_ptr().add(k)) });
-        }
-        let min_cost = L::hmin(vmin);
-        // The first lane holding the minimum, without a data-dependent
-        // branch: later vectors first, so the lowest index stays.
-        let mut best = 0;
-        for k in (0..dp / L::N).rev().map(|k| k * L::N) {
-            // SAFETY: as above.
-            let lane = L::first_eq(unsafe { L::load(s.as_ptr().add(k)) }, min_cost);
-            best = if lane < L::N { k + lane } else { best };
-        }
-        let unique = uniqueness == 0 || {
-            // The smallest cost at least two disparities away from the best:
-            // lanes k + i with lo <= k + i <= hi become u16::MAX (the offset
-            // wraps below lo and stays above hi - lo).
-            let (lo, hi) = (best.saturating_sub(1), best + 1);
-            let (lo_v, span) = (L::splat(lo as u16), L::splat((hi - lo) as u16));
-            // SAFETY: IOTA holds MAX_LANES >= N elements.
-            let index = unsafe { L::load(IOTA.as_ptr()) };
-            let mut vsecond = L::splat(u16::MAX);
-            for k in (0..dp / L::N).map(|k| k * L::N) {
-                // SAFETY: k + N <= dp = s.len().
-                let v = unsafe { L::load(s.as_ptr().add(k)) };
-                let off = L::sub(L::add(index, L::splat(k as u16)), lo_v);
-                vsecond = L::min(vsecond, L::or(v, L::le(off, span)));
-            }
-            let second = u32::from(L::hmin(vsecond));
-            second * (100 - uniqueness) >= u32::from(min_cost) * 100
-        };
         let x = g.roi.x0 + i;
-        let xr = x - (usize::from(g.band.dmin) + best);
-        let take = unique && ws.right_cost[xr] > min_cost;
-        ws.right_cost[xr] = if take { min_cost } else { ws.right_cost[xr] };
-        ws.right_disp[xr] = if take {
-            dmin + best as i32
-        } else {
-            ws.right_disp[xr]
-        };
-        // Parabola through the neighbours, where both are real disparities.
-        let (sp, sn, sc) = (
-            i32::from(s[best.saturating_sub(1)]),
-            i32::from(s[(best + 1).min(dp - 1)]),
-            i32::from(min_cost),
-        );
-        let denom2 = (sp + sn - 2 * sc).max(1);
-        let offset = ((sp - sn) * 16 + denom2) / (denom2 * 2);
-        let inner = best > 0 && best + 1 < d;
-        let d16 = (dmin + best as i32) * 16 + if inner { offset } else { 0 };
-        row[x] = if unique {
-            d16 as u16
-        } else {
-            INVALID_DISPARITY
+        // SAFETY: pixel i's dp sums lie inside the row.
+        row[x] = unsafe {
+            decide_pixel::<L>(
+                g,
+                params,
+                sum[i * dp..].as_ptr(),
+                dp,
+                x,
+                &ws.below,
+                &mut ws.right,
+                false,
+            )
         };
     }
-    if let Some(max_diff) = params.lr_max_diff {
-        let max_diff = i32::from(max_diff);
-        let width = g.width as i32;
-        let right = &ws.right_disp;
-        let consistent = |xr: i32, d: i32| {
-            !(0..width).contains(&xr)
-                || right[xr as usize] < dmin
-                || (right[xr as usize] - d).abs() <= max_diff
-        };
-        for (x, d) in row.iter_mut().enumerate().take(g.roi.x1).skip(g.roi.x0) {
-            if *d == INVALID_DISPARITY {
-                continue;
-            }
-            let (lo, hi) = (i32::from(*d) >> 4, (i32::from(*d) + 15) >> 4);
-            if !consistent(x as i32 - lo, lo) && !consistent(x as i32 - hi, hi) {
-                *d = INVALID_DISPARITY;
-            }
-        }
-    }
+    lr_check(g, params, &ws.right, row);
 }

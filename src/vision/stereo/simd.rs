@@ -28,7 +28,7 @@ impl Backend {
             if Backend::Avx512.is_supported() {
                 return Backend::Avx512;
             }
-            if std::is_x86_feature_detected!("avx2") {
+            if Backend::Avx2.is_supported() {
                 return Backend::Avx2;
             }
         }
@@ -40,10 +40,15 @@ impl Backend {
         match self {
             Backend::Scalar => true,
             #[cfg(target_arch = "x86_64")]
-            Backend::Avx2 => std::is_x86_feature_detected!("avx2"),
+            Backend::Avx2 => {
+                std::is_x86_feature_detected!("avx2")
+                    && std::is_x86_feature_detected!("popcnt")
+                    && std::is_x86_feature_detected!("bmi1")
+            }
             #[cfg(target_arch = "x86_64")]
             Backend::Avx512 => {
-                std::is_x86_feature_detected!("avx512f")
+                Backend::Avx2.is_supported()
+                    && std::is_x86_feature_detected!("avx512f")
                     && std::is_x86_feature_detected!("avx512bw")
                     && std::is_x86_feature_detected!("avx512bitalg")
             }
@@ -93,9 +98,6 @@ pub trait Lanes {
     fn add(a: Self::V, b: Self::V) -> Self::V;
     fn sub(a: Self::V, b: Self::V) -> Self::V;
     fn min(a: Self::V, b: Self::V) -> Self::V;
-    fn or(a: Self::V, b: Self::V) -> Self::V;
-    /// All ones where `a <= b` (unsigned), else zero.
-    fn le(a: Self::V, b: Self::V) -> Self::V;
     /// The smallest lane.
     fn hmin(a: Self::V) -> u16;
     /// Lane i takes `cur[i-1]`, lane 0 takes `prev[N-1]`: the value at d-1.
@@ -104,6 +106,8 @@ pub trait Lanes {
     fn shift_down(cur: Self::V, next: Self::V) -> Self::V;
     /// The first lane equal to `x`, or `N` if there is none.
     fn first_eq(a: Self::V, x: u16) -> usize;
+    /// How many lanes are below `x` (unsigned).
+    fn count_below(a: Self::V, x: u16) -> u32;
     /// Lane i: `popcount(left ^ right[i])` for 64-bit codes split into four
     /// planes of 16 bits: `left[b]` holds plane b of the left code in every
     /// lane, plane b of the right codes starts at `right + b * stride`.
@@ -155,12 +159,6 @@ impl Lanes for Scalar {
     fn min(a: Self::V, b: Self::V) -> Self::V {
         std::array::from_fn(|i| a[i].min(b[i]))
     }
-    fn or(a: Self::V, b: Self::V) -> Self::V {
-        std::array::from_fn(|i| a[i] | b[i])
-    }
-    fn le(a: Self::V, b: Self::V) -> Self::V {
-        std::array::from_fn(|i| if a[i] <= b[i] { u16::MAX } else { 0 })
-    }
     fn hmin(a: Self::V) -> u16 {
         a.into_iter().min().unwrap_or(u16::MAX)
     }
@@ -184,6 +182,9 @@ impl Lanes for Scalar {
     }
     fn first_eq(a: Self::V, x: u16) -> usize {
         a.iter().position(|&v| v == x).unwrap_or(SCALAR_N)
+    }
+    fn count_below(a: Self::V, x: u16) -> u32 {
+        a.iter().filter(|&&v| v < x).count() as u32
     }
     unsafe fn hamming(left: &[Self::V; 4], right: *const u16, stride: usize) -> Self::V {
         std::array::from_fn(|i| {
@@ -266,16 +267,6 @@ mod x86 {
             unsafe { _mm256_min_epu16(a, b) }
         }
         #[inline(always)]
-        fn or(a: __m256i, b: __m256i) -> __m256i {
-            // SAFETY: as for splat.
-            unsafe { _mm256_or_si256(a, b) }
-        }
-        #[inline(always)]
-        fn le(a: __m256i, b: __m256i) -> __m256i {
-            // SAFETY: as for splat.
-            unsafe { _mm256_cmpeq_epi16(_mm256_min_epu16(a, b), a) }
-        }
-        #[inline(always)]
         fn hmin(a: __m256i) -> u16 {
             // SAFETY: as for splat.
             unsafe {
@@ -307,6 +298,20 @@ mod x86 {
             };
             // Two mask bits per lane; bit 32 stands for "none".
             (u64::from(mask) | 1 << 32).trailing_zeros() as usize / 2
+        }
+        #[inline(always)]
+        fn count_below(a: __m256i, x: u16) -> u32 {
+            if x == 0 {
+                return 0;
+            }
+            // SAFETY: as for splat.
+            let mask = unsafe {
+                // a < x  <=>  min(a, x - 1) == a (AVX2 has no unsigned compare).
+                let limit = _mm256_set1_epi16((x - 1) as i16);
+                _mm256_movemask_epi8(_mm256_cmpeq_epi16(_mm256_min_epu16(a, limit), a)) as u32
+            };
+            // Two mask bits per lane.
+            mask.count_ones() / 2
         }
         #[inline(always)]
         unsafe fn hamming(left: &[__m256i; 4], right: *const u16, stride: usize) -> __m256i {
@@ -393,16 +398,6 @@ mod x86 {
             unsafe { _mm512_min_epu16(a, b) }
         }
         #[inline(always)]
-        fn or(a: __m512i, b: __m512i) -> __m512i {
-            // SAFETY: as for splat.
-            unsafe { _mm512_or_si512(a, b) }
-        }
-        #[inline(always)]
-        fn le(a: __m512i, b: __m512i) -> __m512i {
-            // SAFETY: as for splat.
-            unsafe { _mm512_movm_epi16(_mm512_cmple_epu16_mask(a, b)) }
-        }
-        #[inline(always)]
         fn hmin(a: __m512i) -> u16 {
             // SAFETY: as for splat.
             unsafe {
@@ -444,6 +439,11 @@ mod x86 {
             // SAFETY: as for splat.
             let mask = unsafe { _mm512_cmpeq_epi16_mask(a, _mm512_set1_epi16(x as i16)) };
             (u64::from(mask) | 1 << 32).trailing_zeros() as usize
+        }
+        #[inline(always)]
+        fn count_below(a: __m512i, x: u16) -> u32 {
+            // SAFETY: as for splat.
+            unsafe { _mm512_cmplt_epu16_mask(a, _mm512_set1_epi16(x as i16)).count_ones() }
         }
         #[inline(always)]
         unsafe fn hamming(left: &[__m512i; 4], right: *const u16, stride: usize) -> __m512i {

@@ -86,9 +86,13 @@ fn every_backend_gives_the_same_bits() {
     let (w, h) = (140, 70);
     // A slanted surface gives subpixel disparities and a ramp of winners.
     let (left, right) = pair(w, h, |x, y| 12 + (x + 2 * y) / 20);
-    // 37 disparities: the padding lanes are exercised too.
-    let band = Band { dmin: 5, dmax: 42 };
-    for paths in [Paths::Four, Paths::Eight] {
+    // 37 disparities pad to 64 (a width the kernel is specialised for),
+    // 70 to 96 (the general path); the padding lanes are exercised too.
+    let bands = [Band { dmin: 5, dmax: 42 }, Band { dmin: 3, dmax: 73 }];
+    for (band, paths) in bands
+        .into_iter()
+        .flat_map(|b| [(b, Paths::Four), (b, Paths::Eight)])
+    {
         let mut reference = None;
         for backend in Backend::all_supported() {
             let mut m =
@@ -98,7 +102,10 @@ fn every_backend_gives_the_same_bits() {
             m.compute(&left, &right, &mut out).unwrap();
             match &reference {
                 None => reference = Some(out),
-                Some(r) => assert!(r == &out, "{backend:?} differs from scalar with {paths:?}"),
+                Some(r) => assert!(
+                    r == &out,
+                    "{backend:?} differs from scalar with {paths:?}, {band:?}"
+                ),
             }
         }
     }
