@@ -487,7 +487,7 @@ unsafe fn band_avx2(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512bitalg,avx2,popcnt,bmi1")]
+#[target_feature(enable = "avx512f,avx512bw,avx512bitalg,avx512vbmi2,avx2,popcnt,bmi1")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn band_avx512(
     g: &sgm::Geometry,
@@ -500,8 +500,8 @@ unsafe fn band_avx512(
     out_start: usize,
     out: &mut [u16],
 ) {
-    // SAFETY: this function only runs where AVX-512 F, BW and BITALG, POPCNT
-    // and BMI1 were detected.
+    // SAFETY: this function only runs where AVX-512 F, BW, BITALG and VBMI2,
+    // POPCNT and BMI1 were detected.
     unsafe {
         sgm::match_band::<simd::Avx512>(g, params, ws, left, right, y_start, y_end, out_start, out)
     }

@@ -51,6 +51,7 @@ impl Backend {
                     && std::is_x86_feature_detected!("avx512f")
                     && std::is_x86_feature_detected!("avx512bw")
                     && std::is_x86_feature_detected!("avx512bitalg")
+                    && std::is_x86_feature_detected!("avx512vbmi2")
             }
         }
     }
@@ -344,7 +345,7 @@ mod x86 {
     }
 
     /// 32 lanes in a 512-bit register. Only called from functions compiled
-    /// with `target_feature(enable = "avx512f,avx512bw,avx512bitalg")` after
+    /// with `target_feature(enable = "avx512f,avx512bw,avx512bitalg,avx512vbmi2")` after
     /// runtime detection.
     pub struct Avx512;
 
@@ -410,28 +411,26 @@ mod x86 {
                 (_mm_cvtsi128_si32(_mm_minpos_epu16(m)) & 0xffff) as u16
             }
         }
+        // The one-lane shifts are a 64-bit lane alignment plus a 16-bit
+        // funnel shift (VBMI2): 2 single-uop instructions, where a word
+        // permute of two sources (vpermt2w) is 3 uops with twice the
+        // latency, on the horizontal paths' critical chain.
         #[inline(always)]
         fn shift_up(prev: __m512i, cur: __m512i) -> __m512i {
             // SAFETY: as for splat.
             unsafe {
-                // Index 63 selects prev[31]; index i-1 selects cur[i-1].
-                let idx = _mm512_set_epi16(
-                    30, 29, 28, 27, 26, 25, 24, 23, 22, 21, 20, 19, 18, 17, 16, 15, 14, 13, 12, 11,
-                    10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 63,
-                );
-                _mm512_permutex2var_epi16(cur, idx, prev)
+                // [prev.q7, cur.q0, .., cur.q6]: each qword's predecessor.
+                let before = _mm512_alignr_epi64(cur, prev, 7);
+                _mm512_shldi_epi64(cur, before, 16)
             }
         }
         #[inline(always)]
         fn shift_down(cur: __m512i, next: __m512i) -> __m512i {
             // SAFETY: as for splat.
             unsafe {
-                // Index 32 selects next[0]; index i+1 selects cur[i+1].
-                let idx = _mm512_set_epi16(
-                    32, 31, 30, 29, 28, 27, 26, 25, 24, 23, 22, 21, 20, 19, 18, 17, 16, 15, 14, 13,
-                    12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1,
-                );
-                _mm512_permutex2var_epi16(cur, idx, next)
+                // [cur.q1, .., cur.q7, next.q0]: each qword's successor.
+                let after = _mm512_alignr_epi64(next, cur, 1);
+                _mm512_shrdi_epi64(cur, after, 16)
             }
         }
         #[inline(always)]
