@@ -43,101 +43,118 @@ const OFFSETS: [(isize, isize); BITS as usize] = {
 /// bits `16 b .. 16 b + 16`): the Hamming kernels work on 16-bit lanes.
 pub const PLANES: usize = 4;
 
+/// Pixels per chunk of [`census_row_generic`]: one AVX-512 vector of bytes.
+const CHUNK: usize = 64;
+
 /// Census of one image row `y` into `out`: [`PLANES`] planes of `width`
-/// codes each, one after the other. The bits are built in 8 byte planes,
-/// one comparison per lane, a loop shape that the compiler vectorises over
-/// x; pairs of byte planes are then joined into the 16-bit planes.
-///
-/// `bytes` is scratch space of at least `8 * width` bytes.
+/// codes each, one after the other. The row is cut into chunks of
+/// [`CHUNK`] pixels (the last one shifted left to end at the last column,
+/// so that every chunk is whole); per chunk each byte of the codes is
+/// built in a fixed-size array, one comparison per lane, a loop shape that
+/// the compiler keeps in one vector register. Rows narrower than a chunk
+/// take the per-pixel [`census_row_plain`].
 #[inline(always)]
-fn census_row_generic(
-    image: &[u8],
-    width: usize,
-    height: usize,
-    y: usize,
-    bytes: &mut [u8],
-    out: &mut [u16],
-) {
+fn census_row_generic(image: &[u8], width: usize, height: usize, y: usize, out: &mut [u16]) {
     let out = &mut out[..PLANES * width];
-    out.fill(0);
+    if y < HALF_H || y + HALF_H >= height || width < CHUNK + 2 * HALF_W {
+        census_row_plain(image, width, height, y, out);
+        return;
+    }
+    let last = width - HALF_W - CHUNK;
+    for plane in out.chunks_exact_mut(width) {
+        plane[..HALF_W].fill(0);
+        plane[width - HALF_W..].fill(0);
+    }
+    let mut x = HALF_W;
+    loop {
+        let x0 = x.min(last);
+        for (b, plane) in out.chunks_exact_mut(width).enumerate() {
+            let (low, high) = (
+                code_byte(image, width, y, x0, 2 * b),
+                code_byte(image, width, y, x0, 2 * b + 1),
+            );
+            for ((code, &l), &h) in plane[x0..x0 + CHUNK].iter_mut().zip(&low).zip(&high) {
+                *code = u16::from(l) | u16::from(h) << 8;
+            }
+        }
+        if x0 == last {
+            break;
+        }
+        x += CHUNK;
+    }
+}
+
+/// Byte `byte` of the codes of the [`CHUNK`] pixels from column `x0` of row
+/// `y` (the window must lie inside the image).
+#[inline(always)]
+fn code_byte(image: &[u8], width: usize, y: usize, x0: usize, byte: usize) -> [u8; CHUNK] {
+    let at = |dx: isize, dy: isize| -> &[u8; CHUNK] {
+        let start = ((y as isize + dy) * width as isize + x0 as isize + dx) as usize;
+        image[start..start + CHUNK]
+            .try_into()
+            .expect("a whole chunk")
+    };
+    let centre = at(0, 0);
+    let mut acc = [0u8; CHUNK];
+    let bits = &OFFSETS[8 * byte..(8 * byte + 8).min(OFFSETS.len())];
+    for (bit, &(dx, dy)) in bits.iter().enumerate() {
+        let (neighbour, set) = (at(dx, dy), 1u8 << bit);
+        // A select of a constant, not a shifted comparison: one masked or.
+        for i in 0..CHUNK {
+            acc[i] |= if neighbour[i] < centre[i] { set } else { 0 };
+        }
+    }
+    acc
+}
+
+/// The census of row `y`, pixel by pixel: for rows too narrow for a chunk,
+/// and the reference the chunked one is tested against.
+fn census_row_plain(image: &[u8], width: usize, height: usize, y: usize, out: &mut [u16]) {
+    out[..PLANES * width].fill(0);
     if y < HALF_H || y + HALF_H >= height || width <= 2 * HALF_W {
         return;
     }
-    let inner = width - 2 * HALF_W;
-    let centre = &image[y * width + HALF_W..y * width + HALF_W + inner];
-    bytes[..8 * width].fill(0);
-    for (plane_index, group) in OFFSETS.chunks(8).enumerate() {
-        let plane = &mut bytes[plane_index * width..plane_index * width + inner];
-        for (bit, &(dx, dy)) in group.iter().enumerate() {
-            let start = ((y as isize + dy) * width as isize + HALF_W as isize + dx) as usize;
-            let neighbour = &image[start..start + inner];
-            for ((p, &n), &c) in plane.iter_mut().zip(neighbour).zip(centre) {
-                *p |= u8::from(n < c) << bit;
+    for x in HALF_W..width - HALF_W {
+        let centre = image[y * width + x];
+        for (bit, &(dx, dy)) in OFFSETS.iter().enumerate() {
+            let q = ((y as isize + dy) * width as isize + x as isize + dx) as usize;
+            if image[q] < centre {
+                out[(bit / 16) * width + x] |= 1 << (bit % 16);
             }
-        }
-    }
-    for (b, plane) in out.chunks_exact_mut(width).enumerate() {
-        let (low, high) = (
-            &bytes[2 * b * width..][..inner],
-            &bytes[(2 * b + 1) * width..][..inner],
-        );
-        for ((code, &l), &h) in plane[HALF_W..HALF_W + inner].iter_mut().zip(low).zip(high) {
-            *code = u16::from(l) | u16::from(h) << 8;
         }
     }
 }
 
 /// Census of row `y` of a `width` x `height` grey image into `out`
 /// ([`PLANES`] planes of `width`), using the fastest instruction set the CPU
-/// has (the result is the same on every path). `bytes`: scratch of `8 * width`.
-pub fn census_row(
-    image: &[u8],
-    width: usize,
-    height: usize,
-    y: usize,
-    bytes: &mut [u8],
-    out: &mut [u16],
-) {
+/// has (the result is the same on every path).
+pub fn census_row(image: &[u8], width: usize, height: usize, y: usize, out: &mut [u16]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx512bw") {
             // SAFETY: AVX-512 BW is present, checked just above.
-            unsafe { census_row_avx512(image, width, height, y, bytes, out) };
+            unsafe { census_row_avx512(image, width, height, y, out) };
             return;
         }
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present, checked just above.
-            unsafe { census_row_avx2(image, width, height, y, bytes, out) };
+            unsafe { census_row_avx2(image, width, height, y, out) };
             return;
         }
     }
-    census_row_generic(image, width, height, y, bytes, out);
+    census_row_generic(image, width, height, y, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx2")]
-fn census_row_avx512(
-    image: &[u8],
-    width: usize,
-    height: usize,
-    y: usize,
-    bytes: &mut [u8],
-    out: &mut [u16],
-) {
-    census_row_generic(image, width, height, y, bytes, out);
+fn census_row_avx512(image: &[u8], width: usize, height: usize, y: usize, out: &mut [u16]) {
+    census_row_generic(image, width, height, y, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn census_row_avx2(
-    image: &[u8],
-    width: usize,
-    height: usize,
-    y: usize,
-    bytes: &mut [u8],
-    out: &mut [u16],
-) {
-    census_row_generic(image, width, height, y, bytes, out);
+fn census_row_avx2(image: &[u8], width: usize, height: usize, y: usize, out: &mut [u16]) {
+    census_row_generic(image, width, height, y, out);
 }
 
 #[cfg(test)]
@@ -151,9 +168,8 @@ mod tests {
         // One darker pixel right of the centre (6, 4), one brighter above.
         image[4 * w + 7] = 10;
         image[3 * w + 6] = 200;
-        let mut bytes = vec![0; 8 * w];
         let mut out = vec![0; PLANES * w];
-        census_row(&image, w, h, 4, &mut bytes, &mut out);
+        census_row(&image, w, h, 4, &mut out);
         let code = |x: usize| -> u64 {
             (0..PLANES)
                 .map(|b| u64::from(out[b * w + x]) << (16 * b))
@@ -169,15 +185,17 @@ mod tests {
 
     #[test]
     fn vectorised_and_plain_census_agree() {
-        let (w, h) = (37, 11);
-        let image: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
-        let mut bytes = vec![0; 8 * w];
-        for y in 0..h {
-            let mut a = vec![0; PLANES * w];
-            let mut b = vec![0; PLANES * w];
-            census_row(&image, w, h, y, &mut bytes, &mut a);
-            census_row_generic(&image, w, h, y, &mut bytes, &mut b);
-            assert_eq!(a, b);
+        // 37: narrower than a chunk; 150: two chunks and an overlapping one.
+        for w in [37, 150] {
+            let h = 11;
+            let image: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
+            for y in 0..h {
+                let mut a = vec![1; PLANES * w];
+                let mut b = vec![2; PLANES * w];
+                census_row(&image, w, h, y, &mut a);
+                census_row_plain(&image, w, h, y, &mut b);
+                assert_eq!(a, b, "row {y} of a {w} px wide image");
+            }
         }
     }
 }

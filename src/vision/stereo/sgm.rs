@@ -64,7 +64,6 @@ pub struct Workspace {
     /// (see [`cost_row`]) and followed by `dp` zeros.
     census_right_rev: Vec<u16>,
     census_tmp: Vec<u16>,
-    planes: Vec<u8>,
     /// [`PAD_COST`] on the padding lanes of a disparity vector, else 0.
     pad: Vec<u16>,
     cost: Vec<u16>,
@@ -103,7 +102,6 @@ impl Workspace {
             census_left: vec![0; rows * PLANES * w],
             census_right_rev: vec![0; rows * PLANES * (w + dp)],
             census_tmp: vec![0; PLANES * w],
-            planes: vec![0; 8 * w],
             pad: (0..dp).map(|k| if k < d { 0 } else { PAD_COST }).collect(),
             cost: vec![0; GROUP * rw * dp],
             // Only the two-pass kernel keeps the downward paths.
@@ -312,10 +310,9 @@ fn census_rows(
             w,
             h,
             y,
-            &mut ws.planes,
             &mut ws.census_left[r * PLANES * w..(r + 1) * PLANES * w],
         );
-        census::census_row(right, w, h, y, &mut ws.planes, &mut ws.census_tmp);
+        census::census_row(right, w, h, y, &mut ws.census_tmp);
         let rev = &mut ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
         for (plane, codes) in rev
             .chunks_exact_mut(stride)
@@ -832,21 +829,18 @@ fn lr_check(g: &Geometry, params: &StereoParams, right: &RightWinners, row: &mut
         return;
     };
     let (max_diff, dmin) = (i32::from(max_diff), i32::from(g.band.dmin));
-    let width = g.width as i32;
     let right = &right.disp;
+    // Without branches on the data: an invalid pixel maps outside the
+    // image (x - 4095), where every match counts as consistent.
     let consistent = |xr: i32, d: i32| {
-        !(0..width).contains(&xr)
-            || right[xr as usize] < dmin
-            || (right[xr as usize] - d).abs() <= max_diff
+        // A negative xr wraps far past the end: no right match.
+        let r = right.get(xr as usize).copied().unwrap_or(-1);
+        r < dmin || (r - d).abs() <= max_diff
     };
     for (x, d) in row.iter_mut().enumerate().take(g.roi.x1).skip(g.roi.x0) {
-        if *d == INVALID_DISPARITY {
-            continue;
-        }
         let (lo, hi) = (i32::from(*d) >> 4, (i32::from(*d) + 15) >> 4);
-        if !consistent(x as i32 - lo, lo) && !consistent(x as i32 - hi, hi) {
-            *d = INVALID_DISPARITY;
-        }
+        let ok = consistent(x as i32 - lo, lo) || consistent(x as i32 - hi, hi);
+        *d = if ok { *d } else { INVALID_DISPARITY };
     }
 }
 
