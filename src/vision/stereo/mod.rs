@@ -1,5 +1,5 @@
 //! Fixed-point stereo matching: census (9 x 7) Hamming costs, semi-global
-//! aggregation over 4 or 8 paths in u16, winner-take-all, parabola subpixel
+//! aggregation over 4 paths (in two passes, or in one: [`Paths`]) or 8 in u16, winner-take-all, parabola subpixel
 //! to 1/16 px, uniqueness, left-right check and speckle removal.
 //!
 //! Input: a rectified grey pair. Output: disparity in 1/16 px (`u16`), with
@@ -110,9 +110,16 @@ pub enum Resolution {
 /// Aggregation paths.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Paths {
-    /// Left to right, right to left, from above and from above-left: one
-    /// pass down the image.
+    /// Left to right, right to left, from above and from below: a pass down
+    /// and a pass up.
     Four,
+    /// Left to right, right to left, from above and from above-left: all
+    /// four arrive from the rows above, so one pass down the image does it,
+    /// with nothing stored between the rows (about 1.5-2x faster than
+    /// `Four`). Information only flows downwards: on the twin one partly
+    /// hidden face in 1182 got a 1.4 mm depth error that `Four` does not
+    /// make (docs/stereo.md), so the cell keeps `Four`.
+    FourDown,
     /// All eight neighbours: a pass down and a pass up.
     Eight,
 }
@@ -190,10 +197,10 @@ impl BandWorker {
     fn run(&mut self, left: &[u8], right: &[u8], mine: &mut [u16]) {
         let (g, overlap) = (&self.geometry, self.params.overlap_rows);
         let (a, b) = self.rows;
-        // Four paths all come from above; eight also come from below.
+        // One-pass paths all come from above; the others also from below.
         let below = match self.params.paths {
-            Paths::Four => 0,
-            Paths::Eight => overlap,
+            Paths::FourDown => 0,
+            Paths::Four | Paths::Eight => overlap,
         };
         let (ys, ye) = (
             a.saturating_sub(overlap).max(g.roi.y0),

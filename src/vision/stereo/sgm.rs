@@ -4,8 +4,10 @@
 //! [`PAD_COST`] more), path costs are u16:
 //! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
 //!
-//! With four paths (left to right, right to left, from above, from above
-//! left), one pass down the band: see [`one_pass`]. With eight, two passes:
+//! With [`Paths::FourDown`](super::Paths::FourDown) (left to right, right
+//! to left, from above, from above-left), one pass down the band: see
+//! [`one_pass`]. With four (left, right, above, below) or eight paths, two
+//! passes:
 //! - downwards: the paths from the row above (vertical, plus both
 //!   diagonals with 8 paths), each stored in one byte per cost into the
 //!   volume `down`. A path cost is at most `C + P2 <= 62 + 193 = 255`, so the
@@ -85,7 +87,8 @@ pub struct Workspace {
 /// predecessor in the previous row.
 fn vertical_dirs(paths: super::Paths) -> &'static [isize] {
     match paths {
-        super::Paths::Four => &ONE_PASS_DIRS,
+        super::Paths::Four => &[0],
+        super::Paths::FourDown => &ONE_PASS_DIRS,
         super::Paths::Eight => &[-1, 0, 1],
     }
 }
@@ -106,8 +109,8 @@ impl Workspace {
             cost: vec![0; GROUP * rw * dp],
             // Only the two-pass kernel keeps the downward paths.
             down: match paths {
-                super::Paths::Four => Vec::new(),
-                super::Paths::Eight => vec![0; rows * dirs * rw * dp],
+                super::Paths::FourDown => Vec::new(),
+                super::Paths::Four | super::Paths::Eight => vec![0; rows * dirs * rw * dp],
             },
             total: vec![0; GROUP * rw * dp],
             horizontal: vec![0; 2 * GROUP * dp],
@@ -125,7 +128,7 @@ impl Workspace {
 /// the number of paths times the largest path cost.
 fn uniqueness_bounds(params: &StereoParams) -> Vec<u16> {
     let paths = match params.paths {
-        super::Paths::Four => 4,
+        super::Paths::Four | super::Paths::FourDown => 4,
         super::Paths::Eight => 8,
     };
     let keep = 100 - u32::from(params.uniqueness_percent.min(99));
@@ -357,12 +360,14 @@ pub unsafe fn match_band<L: Lanes>(
         match params.paths {
             // The common padded band widths as constants: the compiler then
             // unrolls the loops over a pixel's vectors.
-            super::Paths::Four => match g.padded() {
+            super::Paths::FourDown => match g.padded() {
                 64 => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, 64),
                 128 => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, 128),
                 dp => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, dp),
             },
-            super::Paths::Eight => two_pass::<L>(g, params, ws, rows, y_start, out_start, out),
+            super::Paths::Four | super::Paths::Eight => {
+                two_pass::<L>(g, params, ws, rows, y_start, out_start, out)
+            }
         }
     }
 }
@@ -529,7 +534,8 @@ unsafe fn one_pass<L: Lanes>(
 /// above, and from the one above-left.
 const ONE_PASS_DIRS: [isize; 2] = [0, -1];
 
-/// Eight paths in two passes over the band (see the module docs).
+/// Four (left, right, above, below) or eight paths in two passes over the
+/// band (see the module docs).
 ///
 /// # Safety
 /// The CPU supports the instructions of `L`; the census rows are computed.

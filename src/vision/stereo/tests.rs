@@ -39,9 +39,16 @@ fn a_fronto_parallel_plane_is_found_to_an_eighth() {
     let (w, h) = (160, 96);
     let (left, right) = pair(w, h, |_, _| 23);
     let band = Band { dmin: 10, dmax: 42 };
-    let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(1, Paths::Four)).unwrap();
-    let mut out = vec![0; w * h];
-    m.compute(&left, &right, &mut out).unwrap();
+    for paths in [Paths::Four, Paths::FourDown] {
+        let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(1, paths)).unwrap();
+        let mut out = vec![0; w * h];
+        m.compute(&left, &right, &mut out).unwrap();
+        plane_is_found(&m, &out, w);
+    }
+}
+
+/// The inner ROI of `out` holds the plane at 23 px, outside it nothing.
+fn plane_is_found(m: &StereoMatcher, out: &[u16], w: usize) {
     let roi = m.roi();
     assert_eq!(roi.x0, 41);
     let inner: Vec<u16> = (roi.y0 + 4..roi.y1 - 4)
@@ -91,7 +98,7 @@ fn every_backend_gives_the_same_bits() {
     let bands = [Band { dmin: 5, dmax: 42 }, Band { dmin: 3, dmax: 73 }];
     for (band, paths) in bands
         .into_iter()
-        .flat_map(|b| [(b, Paths::Four), (b, Paths::Eight)])
+        .flat_map(|b| [Paths::Four, Paths::FourDown, Paths::Eight].map(|p| (b, p)))
     {
         let mut reference = None;
         for backend in Backend::all_supported() {
