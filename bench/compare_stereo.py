@@ -3,7 +3,7 @@
 In one run, on the same rectified pair, region of interest and disparity
 band, this times OpenCV StereoSGBM (MODE_SGBM and MODE_SGBM_3WAY, one
 thread) and `pickcell bench stereo` (timed inside the binary, 1 and 2
-threads), then scores every disparity map against the ground truth:
+threads, with both four-path variants), then scores every disparity map against the ground truth:
 bad-pixel rates (> 1 px and > 2 px, a missing pixel counts as bad) over
 the valid ground truth inside the ROI, and density (valid share of the
 ROI). pickcell's PFM output is read back with numpy.
@@ -110,17 +110,20 @@ def main():
         lp, rp, out = (os.path.join(tmp, n) for n in ("left.png", "right.png", "ours.pfm"))
         cv2.imwrite(lp, left)
         cv2.imwrite(rp, right)
-        cmd = [args.pickcell, "bench", "stereo", "--left", lp, "--right", rp,
-               "--dmin", str(band[0]), "--dmax", str(band[1]),
-               "--roi", ",".join(map(str, roi)), "--thread-counts", "1,2",
-               "--runs", str(args.runs), "--out", out]
-        report = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
-        ours = read_pfm(out)
-    s = score(ours, gt, roi)
-    for t in report["timings"]:
-        results.append({"method": f"pickcell census+SGM 4 paths ({report['backend']})",
-                        "threads": t["threads"], "best_ms": t["best_ms"], "median_ms": t["median_ms"],
-                        "cpu_ms": t.get("cpu_median_ms", float("nan")), **s})
+        # "four": left, right, above, below (two passes, the default);
+        # "four-down": left, right, above, above-left (one pass).
+        for paths in ("four", "four-down"):
+            cmd = [args.pickcell, "bench", "stereo", "--left", lp, "--right", rp,
+                   "--dmin", str(band[0]), "--dmax", str(band[1]),
+                   "--roi", ",".join(map(str, roi)), "--thread-counts", "1,2",
+                   "--paths", paths, "--runs", str(args.runs), "--out", out]
+            report = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+            s = score(read_pfm(out), gt, roi)
+            for t in report["timings"]:
+                results.append({"method": f"pickcell census+SGM {paths} ({report['backend']})",
+                                "paths": paths, "threads": t["threads"], "best_ms": t["best_ms"],
+                                "median_ms": t["median_ms"],
+                                "cpu_ms": t.get("cpu_median_ms", float("nan")), **s})
     for name, mode in (("OpenCV SGBM", cv2.STEREO_SGBM_MODE_SGBM), ("OpenCV SGBM_3WAY", cv2.STEREO_SGBM_MODE_SGBM_3WAY)):
         disp, best, median, cpu = opencv(left, right, band, mode, args.runs)
         results.append({"method": name, "threads": 1, "best_ms": best, "median_ms": median, "cpu_ms": cpu,
@@ -134,9 +137,11 @@ def main():
         print(f"| {r['method']} | {r['threads']} | {r['best_ms']:.1f} | {r['median_ms']:.1f} | {r['cpu_ms']:.1f} | "
               f"{100 * r['bad1']:.1f} % | {100 * r['bad2']:.1f} % | {100 * r['density']:.1f} % |")
     three_way = next(r for r in results if r["method"] == "OpenCV SGBM_3WAY")
-    ours1 = next(r for r in results if r["method"].startswith("pickcell") and r["threads"] == 1)
-    print(f"speed-up over SGBM_3WAY, one thread each: {three_way['median_ms'] / ours1['median_ms']:.2f}x "
-          f"(median wall), {three_way['cpu_ms'] / ours1['cpu_ms']:.2f}x (median CPU time, steadier under load)")
+    for ours1 in (r for r in results if r["method"].startswith("pickcell") and r["threads"] == 1):
+        print(f"speed-up of {ours1['paths']} over SGBM_3WAY, one thread each: "
+              f"{three_way['median_ms'] / ours1['median_ms']:.2f}x (median wall), "
+              f"{three_way['cpu_ms'] / ours1['cpu_ms']:.2f}x (median CPU time, steadier under load); "
+              f"bad>2px {100 * ours1['bad2']:.2f} % vs {100 * three_way['bad2']:.2f} %")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"pair": "motorcycle", "band": band, "roi": roi, "results": results}, f, indent=1)
