@@ -616,7 +616,7 @@ impl Default for Segment {
     fn default() -> Self {
         Segment {
             model: PathBuf::from("../models/segment.onnx"),
-            min_score: 0.5,
+            min_score: 0.7,
         }
     }
 }

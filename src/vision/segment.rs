@@ -65,12 +65,22 @@ pub struct SegmentConfig {
     pub core_threshold: f32,
     /// Cores of fewer grid cells are noise, not instances (at least 2).
     pub min_core_cells: u32,
-    /// Instances whose mean face probability is below this are dropped.
+    /// Two touching instances are one face, split by its core, when the mean
+    /// core probability along their border reaches this (two faces touch
+    /// at their rims, where the core is low) ...
+    pub merge_core: f32,
+    /// ... and the border is at least this many cells per square root of
+    /// the smaller instance's cells (about its width).
+    pub merge_border: f32,
+    /// Instances whose mean face probability is below this are dropped. On
+    /// the validation twin set (seed 5) no found face scores under 0.7,
+    /// while a third of the false detections (cast shadows, slivers) do.
     pub min_score: f32,
-    /// Instances smaller than this (image pixels) are dropped: on the
-    /// held-out twin set all 55 of them were false detections, and a face
-    /// this small (under a quarter of a 5 mm face at the reference rig) is
-    /// no grip anyway.
+    /// Instances smaller than this (image pixels) are dropped: smaller ones
+    /// are nearly all slivers or noise, and a face this small (under a fifth
+    /// of a 5 mm face at the reference rig) is no grip anyway. 300 rather
+    /// than 400 finds 3 more faces on the validation set for 2 more false
+    /// detections.
     pub min_area_px: f32,
     /// An instance whose bounding box's longer side (image pixels) reaches
     /// this is a 10 mm cube, below it a 5 mm one. The longer side, not the
@@ -87,8 +97,10 @@ impl Default for SegmentConfig {
             face_threshold: 0.5,
             core_threshold: 0.5,
             min_core_cells: 2,
-            min_score: 0.5,
-            min_area_px: 400.0,
+            merge_core: 0.3,
+            merge_border: 1.0,
+            min_score: 0.7,
+            min_area_px: 300.0,
             split_side_px: 75.0,
         }
     }
@@ -107,6 +119,18 @@ impl SegmentConfig {
         };
         prob("face_threshold", self.face_threshold)?;
         prob("core_threshold", self.core_threshold)?;
+        if !(self.merge_core > 0.0 && self.merge_core <= 1.0) {
+            return Err(SegmentError::Config(format!(
+                "merge_core = {} must lie in 0..=1 (above 0)",
+                self.merge_core
+            )));
+        }
+        if !(self.merge_border >= 0.0 && self.merge_border.is_finite()) {
+            return Err(SegmentError::Config(format!(
+                "merge_border = {} must be finite and at least 0",
+                self.merge_border
+            )));
+        }
         if !(0.0..1.0).contains(&self.min_score) {
             return Err(SegmentError::Config(format!(
                 "min_score = {} must lie in 0..1",
@@ -170,6 +194,9 @@ struct Tally {
     cells: u32,
     prob_sum: f32,
     keep_as: u16,
+    /// The id this one was merged into (its own if none); see
+    /// `merge_pieces`.
+    parent: u16,
     area: u32,
     x0: u32,
     y0: u32,
@@ -200,9 +227,7 @@ pub struct Segmenter {
     row_cell: Vec<u32>,
     col_grid_taps: Vec<(u32, u32, f32)>,
     row_grid_taps: Vec<(u32, u32, f32)>,
-    grid: Vec<u16>,
-    queue: VecDeque<u32>,
-    tallies: Vec<Tally>,
+    buf: GridBuffers,
     // A pool: `instances[..n_instances]` is the current frame; entries past
     // it keep their mask allocations for later frames.
     instances: Vec<Instance>,
@@ -290,9 +315,7 @@ impl Segmenter {
             col_grid_taps: bilinear_taps(0, out_w as u32, roi.width as usize),
             row_grid_taps: bilinear_taps(0, out_h as u32, roi.height as usize),
             roi,
-            grid: vec![NO_SEED; cells],
-            queue: VecDeque::with_capacity(cells),
-            tallies: Vec::with_capacity(1024),
+            buf: GridBuffers::new(cells),
             instances: Vec::with_capacity(1024),
             n_instances: 0,
             times: SegmentTimes::default(),
@@ -383,9 +406,7 @@ impl Segmenter {
             (self.out_w, self.out_h),
             cell_px,
             &self.config,
-            &mut self.grid,
-            &mut self.queue,
-            &mut self.tallies,
+            &mut self.buf,
         );
     }
 
@@ -396,13 +417,20 @@ impl Segmenter {
     /// the cell it lies in, or else of the nearest labelled cell around it.
     fn paint_labels(&mut self, face: &[f32]) {
         self.labels.fill(0);
-        let n_kept = self.tallies.iter().map(|t| t.keep_as).max().unwrap_or(0) as usize;
-        // Move each kept instance's tally down to its new id (never above
-        // its old one, so no tally is overwritten before it is moved).
-        let scores = &mut self.tallies;
+        let n_kept = self
+            .buf
+            .tallies
+            .iter()
+            .map(|t| t.keep_as)
+            .max()
+            .unwrap_or(0) as usize;
+        // Move each kept instance's tally (its root's) down to its new id
+        // (never above its old one, so no root is overwritten before it is
+        // moved).
+        let scores = &mut self.buf.tallies;
         for old in 1..scores.len() {
             let new = scores[old].keep_as as usize;
-            if new != 0 {
+            if new != 0 && scores[old].parent as usize == old {
                 let t = scores[old];
                 scores[new] = Tally {
                     area: 0,
@@ -418,7 +446,7 @@ impl Segmenter {
         let stride = self.image_w as usize;
         let face_logit = logit(self.config.face_threshold);
         let out_w = self.out_w;
-        let grid_row = |cy: u32| &self.grid[cy as usize * out_w..][..out_w];
+        let grid_row = |cy: u32| &self.buf.grid[cy as usize * out_w..][..out_w];
         let face_row = |cy: u32| &face[cy as usize * out_w..][..out_w];
         let columns = self.col_cell.iter().zip(&self.col_grid_taps);
         for (ry, (&cy, &(gy0, gy1, fy))) in
@@ -489,23 +517,63 @@ impl Segmenter {
     }
 }
 
-/// Seeds from connected cores, growth over face cells, per-instance score;
-/// leaves kept instance ids (1..n) in `grid` and their tallies in `tallies`
-/// (index = old id, `keep_as` = new id).
+/// The grid-resolution buffers of [`label_grid`], allocated at load.
+#[derive(Debug)]
+struct GridBuffers {
+    /// Instance id per grid cell.
+    grid: Vec<u16>,
+    /// Seed cells, then the growth front.
+    queue: VecDeque<u32>,
+    /// Index = id before renumbering; [0] stands for the background.
+    tallies: Vec<Tally>,
+    /// Borders between touching instances.
+    borders: Vec<Border>,
+}
+
+impl GridBuffers {
+    fn new(cells: usize) -> Self {
+        Self {
+            grid: vec![NO_SEED; cells],
+            queue: VecDeque::with_capacity(cells),
+            tallies: Vec::with_capacity(1024),
+            borders: Vec::with_capacity(1024),
+        }
+    }
+}
+
+/// Where two grown instances touch: how many 4-neighbour cell pairs, and the
+/// sum over them of the larger core probability of the pair.
+#[derive(Debug, Clone, Copy)]
+struct Border {
+    a: u16,
+    b: u16,
+    pairs: u32,
+    core_sum: f32,
+}
+
+/// Seeds from connected cores, growth over face cells, merging of pieces of
+/// one face,
+/// per-instance score; leaves kept instance ids (1..n) in `buf.grid` and
+/// their tallies in `buf.tallies` (index = old id, `keep_as` = new id, and
+/// only roots, `parent == own id`, carry an instance's sums).
 fn label_grid(
     logits: &[f32],
     (w, h): (usize, usize),
     cell_px: f32,
     config: &SegmentConfig,
-    grid: &mut [u16],
-    queue: &mut VecDeque<u32>,
-    tallies: &mut Vec<Tally>,
+    buf: &mut GridBuffers,
 ) {
     let cells = w * h;
     let face = &logits[FACE * cells..][..cells];
     let core = &logits[CORE * cells..][..cells];
     let face_logit = logit(config.face_threshold);
     let core_logit = logit(config.core_threshold);
+    let GridBuffers {
+        grid,
+        queue,
+        tallies,
+        borders,
+    } = buf;
     grid.fill(NO_SEED);
     queue.clear();
     tallies.clear();
@@ -539,7 +607,10 @@ fn label_grid(
                 grid[cell as usize] = NO_SEED;
             }
         } else {
-            tallies.push(Tally::default());
+            tallies.push(Tally {
+                parent: id,
+                ..Tally::default()
+            });
         }
     }
 
@@ -559,17 +630,103 @@ fn label_grid(
         }
     }
 
-    // 3. Keep confident, large enough instances, renumbered 1..n.
+    // 3. Merge pieces of one face: two instances that touch along a border
+    //    through the middle of a face (high core probability on it, where
+    //    two faces meet only at their rims) over a good part of the smaller
+    //    one's width.
+    merge_pieces(grid, core, (w, h), config, tallies, borders);
+
+    // 4. Keep confident, large enough instances, renumbered 1..n.
     let mut kept = 0u16;
-    for t in tallies.iter_mut().skip(1) {
-        let cells = t.cells as f32;
-        if t.prob_sum / cells >= config.min_score && cells * cell_px >= config.min_area_px {
+    for id in 1..tallies.len() {
+        let t = &mut tallies[id];
+        if t.parent as usize != id {
+            continue;
+        }
+        let n = t.cells as f32;
+        if t.prob_sum / n >= config.min_score && n * cell_px >= config.min_area_px {
             kept += 1;
             t.keep_as = kept;
         }
     }
+    for id in 1..tallies.len() {
+        let root = tallies[id].parent as usize;
+        tallies[id].keep_as = tallies[root].keep_as;
+    }
     for g in grid.iter_mut() {
         *g = tallies[*g as usize].keep_as;
+    }
+}
+
+/// Step 3 of [`label_grid`]: collects the borders between touching
+/// instances and joins the ones through a face, by union into the lower id
+/// (each tally's `parent` ends pointing at its root, which holds the sums).
+fn merge_pieces(
+    grid: &[u16],
+    core: &[f32],
+    (w, h): (usize, usize),
+    config: &SegmentConfig,
+    tallies: &mut [Tally],
+    borders: &mut Vec<Border>,
+) {
+    borders.clear();
+    let mut add = |a: u16, b: u16, core_a: f32, core_b: f32| {
+        let (a, b) = (a.min(b), a.max(b));
+        let p = sigmoid(core_a.max(core_b));
+        match borders.iter_mut().find(|e| e.a == a && e.b == b) {
+            Some(e) => {
+                e.pairs += 1;
+                e.core_sum += p;
+            }
+            None => borders.push(Border {
+                a,
+                b,
+                pairs: 1,
+                core_sum: p,
+            }),
+        }
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let c = y * w + x;
+            let g = grid[c];
+            if g == NO_SEED {
+                continue;
+            }
+            if x + 1 < w && grid[c + 1] != NO_SEED && grid[c + 1] != g {
+                add(g, grid[c + 1], core[c], core[c + 1]);
+            }
+            if y + 1 < h && grid[c + w] != NO_SEED && grid[c + w] != g {
+                add(g, grid[c + w], core[c], core[c + w]);
+            }
+        }
+    }
+    // Ascending pairs, so that the outcome does not depend on scan order.
+    borders.sort_unstable_by_key(|e| (e.a, e.b));
+    let root = |tallies: &[Tally], mut id: u16| {
+        while tallies[id as usize].parent != id {
+            id = tallies[id as usize].parent;
+        }
+        id
+    };
+    for e in borders.iter() {
+        let smaller = tallies[e.a as usize].cells.min(tallies[e.b as usize].cells) as f32;
+        let long = e.pairs as f32 >= config.merge_border * smaller.sqrt();
+        if !long || e.core_sum / (e.pairs as f32) < config.merge_core {
+            continue;
+        }
+        let (ra, rb) = (root(tallies, e.a), root(tallies, e.b));
+        if ra == rb {
+            continue;
+        }
+        let (keep, join) = (ra.min(rb) as usize, ra.max(rb) as usize);
+        tallies[join].parent = keep as u16;
+        tallies[keep].cells += tallies[join].cells;
+        tallies[keep].prob_sum += tallies[join].prob_sum;
+    }
+    for id in 1..tallies.len() {
+        let r = root(tallies, id as u16);
+        tallies[id].parent = r;
     }
 }
 
@@ -709,18 +866,9 @@ mod tests {
         size: (usize, usize),
         config: &SegmentConfig,
     ) -> (Vec<u16>, Vec<Tally>) {
-        let mut grid = vec![0; size.0 * size.1];
-        let (mut queue, mut tallies) = (VecDeque::new(), Vec::new());
-        label_grid(
-            logits,
-            size,
-            16.0,
-            config,
-            &mut grid,
-            &mut queue,
-            &mut tallies,
-        );
-        (grid, tallies)
+        let mut buf = GridBuffers::new(size.0 * size.1);
+        label_grid(logits, size, 16.0, config, &mut buf);
+        (buf.grid, buf.tallies)
     }
 
     /// Two 6x6 faces side by side with no gap; cores 2x2 in each centre.
@@ -761,6 +909,48 @@ mod tests {
         assert_eq!(grid.iter().max(), Some(&2));
         let (grid, _) = run_grid(&l, size, &config(577.0));
         assert!(grid.iter().all(|&g| g == 0));
+    }
+
+    /// A 12x6 face at x 1..13, y 1..7 whose core logit is `core(x)` in rows
+    /// 3 and 4 and -4 elsewhere.
+    fn one_long_face(core: impl Fn(usize) -> f32) -> ((usize, usize), Vec<f32>) {
+        let size = (14, 8);
+        let face = |x: usize, y: usize| (1..13).contains(&x) && (1..7).contains(&y);
+        let mut l = logits(size, face, |_, _| false);
+        for y in 3..5 {
+            for x in 1..13 {
+                l[size.0 * size.1 + y * size.0 + x] = core(x);
+            }
+        }
+        (size, l)
+    }
+
+    #[test]
+    fn pieces_of_one_face_split_through_its_core_are_merged() {
+        // Two cores on one face, apart, with a fair core probability (0.45)
+        // between them: the border of the two grown pieces runs through the
+        // middle of the face.
+        let (size, l) = one_long_face(|x| match x {
+            3 | 4 | 9 | 10 => 4.0,
+            5..=8 => logit(0.45),
+            _ => -4.0,
+        });
+        let merging = SegmentConfig {
+            merge_core: 0.15,
+            merge_border: 0.2,
+            ..SegmentConfig::default()
+        };
+        let (grid, tallies) = run_grid(&l, size, &merging);
+        assert_eq!(grid.iter().max(), Some(&1));
+        assert_eq!(tallies[1].cells, 72);
+        // The border is 6 cells, across columns 6 and 7; its mean core
+        // probability is (2 * 0.45 + 4 * sigmoid(-4)) / 6, about 0.16.
+        let strict = SegmentConfig {
+            merge_core: 0.2,
+            ..merging
+        };
+        let (grid, _) = run_grid(&l, size, &strict);
+        assert_eq!(grid.iter().max(), Some(&2));
     }
 
     #[test]
