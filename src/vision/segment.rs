@@ -638,8 +638,7 @@ fn label_grid(
 
     // 4. Keep confident, large enough instances, renumbered 1..n.
     let mut kept = 0u16;
-    for id in 1..tallies.len() {
-        let t = &mut tallies[id];
+    for (id, t) in tallies.iter_mut().enumerate().skip(1) {
         if t.parent as usize != id {
             continue;
         }
@@ -701,8 +700,8 @@ fn merge_pieces(
             }
         }
     }
-    // Ascending pairs, so that the outcome does not depend on scan order.
-    borders.sort_unstable_by_key(|e| (e.a, e.b));
+    // Whether a border merges depends on the pieces as grown, not on
+    // earlier merges, so the order of the borders does not matter.
     let root = |tallies: &[Tally], mut id: u16| {
         while tallies[id as usize].parent != id {
             id = tallies[id as usize].parent;
