@@ -6,7 +6,9 @@
 //! lies on a top face) and "core" (it lies in the eroded centre of one). Cores
 //! of touching faces are kept apart by the erosion, so each connected core is
 //! one instance; the face cells are then given to the nearest core by a
-//! breadth-first growth, and the grid labels are mapped back to image pixels:
+//! breadth-first growth; two grown instances whose border runs through the
+//! middle of a face (high core probability along it) are pieces of one face
+//! and are merged; and the grid labels are mapped back to image pixels:
 //! inside an instance by the cell each pixel lies in, and along its border by
 //! the face logit interpolated at the pixel, so that a border runs between
 //! cells instead of following their blocks.
