@@ -371,24 +371,22 @@ impl Rectification {
 const FRAC_BITS: u32 = 5;
 const ONE: u32 = 1 << FRAC_BITS;
 
-/// One rectified pixel: the top-left source pixel of its 2 x 2
-/// neighbourhood and the separable bilinear weights `[x0, x1, y0, y1]`,
-/// each pair summing to 32 (all 0, at source 0, where the source lies
-/// outside the image, so that the table walk needs no branch). 8 bytes a
-/// pixel: the walk is bound by reading the table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct Tap {
-    src: u32,
-    weights: [u8; 4],
-}
-
 /// A precomputed rectification of one camera: per frame, a table walk in
 /// integers.
+///
+/// Per rectified pixel: the top-left source pixel of its 2 x 2
+/// neighbourhood and the separable bilinear weights `[x0, x1, y0, y1]`,
+/// each pair summing to 32 (all 0, at source 0, where the source lies
+/// outside the image, so that the walk needs no branch). Sources and
+/// weights are separate arrays so that the SIMD walk loads eight of each
+/// with one instruction. Every source is at most `(h - 2) * w + w - 2`:
+/// its 2 x 2 neighbourhood lies inside the image.
 #[derive(Clone, Debug)]
 pub struct RemapTable {
     width: usize,
     height: usize,
-    taps: Vec<Tap>,
+    sources: Vec<u32>,
+    weights: Vec<[u8; 4]>,
 }
 
 impl RemapTable {
@@ -402,7 +400,8 @@ impl RemapTable {
             .try_inverse()
             .expect("rectified camera matrix is invertible");
         let back = r.transpose() * kinv;
-        let mut taps = Vec::with_capacity(w * h);
+        let mut sources = Vec::with_capacity(w * h);
+        let mut weights = Vec::with_capacity(w * h);
         for v in 0..h {
             for u in 0..w {
                 let ray = back * Vector3::new(u as f64, v as f64, 1.0);
@@ -411,7 +410,7 @@ impl RemapTable {
                 } else {
                     None
                 };
-                taps.push(match src {
+                let (source, weight) = match src {
                     Some(s)
                         if s.x >= 0.0
                             && s.y >= 0.0
@@ -427,23 +426,22 @@ impl RemapTable {
                         let x0 = (fx >> FRAC_BITS).min(w as u32 - 2);
                         let y0 = (fy >> FRAC_BITS).min(h as u32 - 2);
                         let (ax, ay) = (fx - (x0 << FRAC_BITS), fy - (y0 << FRAC_BITS));
-                        let weights = [ONE - ax, ax, ONE - ay, ay].map(|v| v as u8);
-                        Tap {
-                            src: y0 * w as u32 + x0,
-                            weights,
-                        }
+                        (
+                            y0 * w as u32 + x0,
+                            [ONE - ax, ax, ONE - ay, ay].map(|v| v as u8),
+                        )
                     }
-                    _ => Tap {
-                        src: 0,
-                        weights: [0; 4],
-                    },
-                });
+                    _ => (0, [0; 4]),
+                };
+                sources.push(source);
+                weights.push(weight);
             }
         }
         RemapTable {
             width: w,
             height: h,
-            taps,
+            sources,
+            weights,
         }
     }
 
@@ -462,16 +460,30 @@ impl RemapTable {
             src.len() == n && dst.len() == n,
             "image size does not match the remap table"
         );
-        let w = self.width;
-        if w < 2 || self.height < 2 {
+        if self.width < 2 || self.height < 2 {
             // No 2 x 2 neighbourhood: every source is outside.
             dst.fill(0);
             return;
         }
-        for (out, tap) in dst.iter_mut().zip(&self.taps) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && i32::try_from(n).is_ok() {
+            // SAFETY: AVX2 is present; the sizes were checked above and the
+            // sources are in range (the table's invariant).
+            let done = unsafe { self.apply_avx2(src, dst) };
+            self.apply_scalar(src, dst, done);
+            return;
+        }
+        self.apply_scalar(src, dst, 0);
+    }
+
+    /// The table walk from pixel `from` on, one pixel at a time.
+    fn apply_scalar(&self, src: &[u8], dst: &mut [u8], from: usize) {
+        let w = self.width;
+        let taps = self.sources[from..].iter().zip(&self.weights[from..]);
+        for (out, (&source, weights)) in dst[from..].iter_mut().zip(taps) {
             // One bounds check for the whole neighbourhood.
-            let q = &src[tap.src as usize..][..w + 2];
-            let [x0, x1, y0, y1] = tap.weights.map(u32::from);
+            let q = &src[source as usize..][..w + 2];
+            let [x0, x1, y0, y1] = weights.map(u32::from);
             // The same sum of four products as with the weights multiplied
             // out (exact in integers).
             let v = y0 * x0 * u32::from(q[0])
@@ -480,6 +492,74 @@ impl RemapTable {
                 + y1 * x1 * u32::from(q[w + 1]);
             *out = ((v + (ONE * ONE) / 2) >> (2 * FRAC_BITS)) as u8;
         }
+    }
+
+    /// The table walk, 32 pixels a step; returns how many pixels it did
+    /// (the rest, fewer than 32, are left to the scalar walk). Per pixel,
+    /// two gathers fetch the 2 x 2 neighbourhood as bytes `[q0, q1, q2,
+    /// q3]` (top pair, bottom pair) of one 32-bit lane; `maddubs` forms
+    /// `x0 q0 + x1 q1` and `x0 q2 + x1 q3` (at most 32 * 255, no
+    /// saturation), `madd` weighs them by `y0` and `y1`: the scalar walk's
+    /// sum, factored, exact in integers, so the output is bit-identical.
+    ///
+    /// # Safety
+    /// The CPU supports AVX2, `src` and `dst` hold `width * height` pixels,
+    /// that number fits an `i32`, and `width` and `height` are at least 2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn apply_avx2(&self, src: &[u8], dst: &mut [u8]) -> usize {
+        use std::arch::x86_64::*;
+        let (w, n) = (self.width, dst.len());
+        // The top pair is the low half of the 4 bytes read at the source,
+        // the bottom pair the high half of the 4 bytes read 2 before the
+        // pixel below it: both reads stay inside the image for every
+        // source the table holds (at most (h - 2) w + w - 2, see above).
+        let top = src.as_ptr().cast::<i32>();
+        // SAFETY: w - 2 < n.
+        let bottom = unsafe { src.as_ptr().add(w - 2) }.cast::<i32>();
+        // Per lane, weights [x0, x1, y0, y1] to bytes [x0, x1, x0, x1] and
+        // to 16-bit [y0, y1].
+        let xs = _mm256_setr_epi8(
+            0, 1, 0, 1, 4, 5, 4, 5, 8, 9, 8, 9, 12, 13, 12, 13, 0, 1, 0, 1, 4, 5, 4, 5, 8, 9, 8, 9,
+            12, 13, 12, 13,
+        );
+        let ys = _mm256_setr_epi8(
+            2, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1, 2, -1, 3, -1, 6, -1, 7, -1,
+            10, -1, 11, -1, 14, -1, 15, -1,
+        );
+        let round = _mm256_set1_epi32((ONE * ONE / 2) as i32);
+        // The packs interleave the four vectors' 128-bit halves.
+        let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+        let mut i = 0;
+        while i + 32 <= n {
+            let mut sums = [_mm256_setzero_si256(); 4];
+            for (k, sum) in sums.iter_mut().enumerate() {
+                // SAFETY: i + 8 k + 8 <= n, the tables' and images' length;
+                // the gathered addresses are inside `src` (see above).
+                unsafe {
+                    let at = i + 8 * k;
+                    let s = _mm256_loadu_si256(self.sources.as_ptr().add(at).cast());
+                    let wt = _mm256_loadu_si256(self.weights.as_ptr().add(at).cast());
+                    let q = _mm256_blend_epi16::<0b1010_1010>(
+                        _mm256_i32gather_epi32::<1>(top, s),
+                        _mm256_i32gather_epi32::<1>(bottom, s),
+                    );
+                    let rows = _mm256_maddubs_epi16(q, _mm256_shuffle_epi8(wt, xs));
+                    let v = _mm256_madd_epi16(rows, _mm256_shuffle_epi8(wt, ys));
+                    *sum =
+                        _mm256_srli_epi32::<{ 2 * FRAC_BITS as i32 }>(_mm256_add_epi32(v, round));
+                }
+            }
+            let words = _mm256_packus_epi16(
+                _mm256_packus_epi32(sums[0], sums[1]),
+                _mm256_packus_epi32(sums[2], sums[3]),
+            );
+            let bytes = _mm256_permutevar8x32_epi32(words, order);
+            // SAFETY: i + 32 <= n.
+            unsafe { _mm256_storeu_si256(dst.as_mut_ptr().add(i).cast(), bytes) };
+            i += 32;
+        }
+        i
     }
 }
 

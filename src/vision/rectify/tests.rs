@@ -201,3 +201,90 @@ fn the_remap_table_moves_a_dot_to_its_rectified_place() {
         sy / sum
     );
 }
+
+/// A `w` x `h` camera without distortion, principal point at the centre.
+fn plain_camera(w: u32, h: u32, f: f64) -> Camera {
+    Camera {
+        width: w,
+        height: h,
+        intrinsics: Intrinsics {
+            fx: f,
+            fy: f,
+            cx: f64::from(w - 1) / 2.0,
+            cy: f64::from(h - 1) / 2.0,
+        },
+        distortion: Distortion {
+            k1: 0.0,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.0,
+        },
+    }
+}
+
+/// Deterministic grey levels over the whole 0..=255 range.
+fn noise_image(n: usize) -> Vec<u8> {
+    (0..n)
+        .map(|i| ((i as u64).wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect()
+}
+
+/// The walk the controller runs (SIMD where the CPU has it) against the
+/// one-pixel-at-a-time walk over the same table.
+fn assert_walks_agree(table: &RemapTable, src: &[u8]) -> Vec<u8> {
+    let n = table.width() * table.height();
+    let (mut fast, mut scalar) = (vec![1u8; n], vec![2u8; n]);
+    table.apply(src, &mut fast);
+    table.apply_scalar(src, &mut scalar, 0);
+    if let Some(i) = (0..n).find(|&i| fast[i] != scalar[i]) {
+        panic!(
+            "pixel {i} ({}, {}): walk {} vs scalar {}",
+            i % table.width(),
+            i / table.width(),
+            fast[i],
+            scalar[i]
+        );
+    }
+    fast
+}
+
+#[test]
+fn the_identity_table_copies_the_image_up_to_its_last_row_and_column() {
+    // 37 x 29 = 1073 pixels: the SIMD walk's 32-pixel steps leave a tail,
+    // and the last row and column take the full-weight taps that read the
+    // image's last bytes.
+    // A power-of-two focal length keeps the round trip through the camera
+    // exact, so that the last row and column do not fall just outside.
+    let cam = plain_camera(37, 29, 32.0);
+    let k = Matrix3x4::new(
+        32.0, 0.0, 18.0, 0.0, 0.0, 32.0, 14.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+    );
+    let table = RemapTable::new(&cam, &Matrix3::identity(), &k);
+    let src = noise_image(37 * 29);
+    assert_eq!(assert_walks_agree(&table, &src), src);
+}
+
+#[test]
+fn the_walk_is_bit_identical_to_the_scalar_walk() {
+    // A zoomed-out, rotated, distorted view: fractional weights everywhere
+    // and outside pixels around the edges.
+    let mut cam = plain_camera(203, 97, 150.0);
+    cam.distortion.k1 = -0.2;
+    cam.distortion.p1 = 0.01;
+    let r = Rotation3::from_euler_angles(0.02, -0.03, 0.3).into_inner();
+    let p = Matrix3x4::new(
+        120.0, 0.0, 101.0, 0.0, 0.0, 120.0, 48.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+    );
+    let table = RemapTable::new(&cam, &r, &p);
+    let src = noise_image(203 * 97);
+    let out = assert_walks_agree(&table, &src);
+    assert_eq!(out[0], 0, "the top-left corner lies outside the source");
+    // And the full-size tables of the fixture rig.
+    let (rig, _) = fixture_rig();
+    let rect = Rectification::new(&rig, -1.0).unwrap();
+    let (left, right) = rect.maps(&rig);
+    let src = noise_image(left.width() * left.height());
+    assert_walks_agree(&left, &src);
+    assert_walks_agree(&right, &src);
+}
