@@ -113,6 +113,45 @@ pub struct AngleScratch {
     hull: Vec<[f64; 2]>,
     /// Edge points of the line refinement: `[x, y, weight, side]`.
     edge_points: Vec<[f64; 4]>,
+    raster: MaskRaster,
+}
+
+/// A mask's membership as one flag per pixel of its bounding box: the
+/// outline tests look at every pixel near the outline and its neighbours,
+/// and an index is much cheaper than a search through the mask's runs.
+#[derive(Debug, Default)]
+struct MaskRaster {
+    x0: i64,
+    y0: i64,
+    width: i64,
+    height: i64,
+    inside: Vec<bool>,
+}
+
+impl MaskRaster {
+    fn fill(&mut self, mask: &Mask) {
+        let bb = mask.bbox();
+        (self.x0, self.y0) = (i64::from(bb.x0), i64::from(bb.y0));
+        (self.width, self.height) = (i64::from(bb.x1 - bb.x0), i64::from(bb.y1 - bb.y0));
+        self.inside.clear();
+        self.inside
+            .resize((self.width * self.height) as usize, false);
+        for s in mask.spans() {
+            let row = (i64::from(s.y) - self.y0) * self.width;
+            let at = |x: u32| (row + i64::from(x) - self.x0) as usize;
+            self.inside[at(s.x0)..at(s.x1)].fill(true);
+        }
+    }
+
+    /// Whether pixel `(x, y)` is in the mask (nothing outside its box is).
+    fn contains(&self, x: i64, y: i64) -> bool {
+        let (dx, dy) = (x - self.x0, y - self.y0);
+        dx >= 0
+            && dy >= 0
+            && dx < self.width
+            && dy < self.height
+            && self.inside[(dy * self.width + dx) as usize]
+    }
 }
 
 /// The reference's rule, read precisely:
@@ -305,7 +344,9 @@ pub fn edge_histogram_angle(
     let centre = mask.centroid().ok_or(AngleFailure::EmptyMask)?;
     let (w, h) = (image.width() as i64, image.height() as i64);
     let r = i64::from(params.band_px.max(1));
-    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && mask.contains(x as u32, y as u32);
+    scratch.raster.fill(mask);
+    let raster = &scratch.raster;
+    let inside = |x: i64, y: i64| raster.contains(x, y);
     let px = |x: i64, y: i64| f64::from(image.data()[(y * w + x) as usize]);
     let bb = mask.bbox();
     let samples = &mut scratch.points;
@@ -418,7 +459,9 @@ pub fn refine_by_edge_lines(
 ) -> Option<f32> {
     let (w, h) = (image.width() as i64, image.height() as i64);
     let r = i64::from(params.band_px.max(1)) + 2;
-    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && mask.contains(x as u32, y as u32);
+    scratch.raster.fill(mask);
+    let raster = &scratch.raster;
+    let inside = |x: i64, y: i64| raster.contains(x, y);
     let px = |x: i64, y: i64| f64::from(image.data()[(y * w + x) as usize]);
     let grad = |x: i64, y: i64| -> [f64; 2] {
         if x < 1 || y < 1 || x >= w - 1 || y >= h - 1 {
@@ -731,6 +774,31 @@ pub(crate) mod tests {
         let edges = edge_histogram_angle(&params, image, mask, &mut scratch).ok();
         let err = |a: Option<EdgeAngle>| a.map(|a| error_mod90(a.deg, deg));
         [err(reference), err(min_area), err(edges)]
+    }
+
+    #[test]
+    fn the_raster_agrees_with_the_mask_around_it() {
+        // A ring with a notch (several runs per row), touching column 0.
+        let mask = Mask::from_fn(
+            BBox {
+                x0: 0,
+                y0: 3,
+                x1: 23,
+                y1: 19,
+            },
+            |x, y| {
+                let r2 = (x as i32 - 11).pow(2) + (y as i32 - 11).pow(2);
+                (16..=121).contains(&r2) && !(x > 15 && y < 9)
+            },
+        );
+        let mut raster = MaskRaster::default();
+        raster.fill(&mask);
+        for y in -4..26i64 {
+            for x in -4..30i64 {
+                let want = x >= 0 && y >= 0 && mask.contains(x as u32, y as u32);
+                assert_eq!(raster.contains(x, y), want, "pixel ({x}, {y})");
+            }
+        }
     }
 
     #[test]
