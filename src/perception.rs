@@ -303,6 +303,8 @@ impl Perception {
         let (width, height) = (rig.left.width as usize, rig.left.height as usize);
         let matcher = StereoMatcher::new(width, height, band, roi, stereo)?;
         let segmenter = SegmentThread::start(model, segment, rig.left.width, rig.left.height)?;
+        let mut planner = Planner::new(plan)?;
+        planner.size_for(width, height);
         Ok(Perception {
             width,
             height,
@@ -313,7 +315,7 @@ impl Perception {
             disparity: vec![0; width * height],
             segmenter,
             instances: Vec::new(),
-            planner: Planner::new(plan)?,
+            planner,
             reprojector: Reprojector::new(rig, &rect),
             plan: Plan::default(),
             times: StageTimes::default(),

@@ -149,6 +149,12 @@ impl Planner {
         &self.params
     }
 
+    /// Allocate the frame-sized buffers for `width` x `height` images now
+    /// rather than on the first frame.
+    pub fn size_for(&mut self, width: usize, height: usize) {
+        self.harris.size_for(width, height);
+    }
+
     /// The Harris candidates of the last frame, per instance (for the overlay).
     pub fn corners(&self) -> &[Vec<Corner>] {
         &self.per_instance

@@ -249,8 +249,10 @@ impl Harris {
     }
 
     /// Size every buffer for a `w x h` frame (allocates only when the frame
-    /// size changes).
-    fn size_for(&mut self, w: usize, h: usize) {
+    /// size changes). The response functions call it; calling it ahead, at
+    /// start-up, keeps the first frame from paying for several full-frame
+    /// buffers.
+    pub fn size_for(&mut self, w: usize, h: usize) {
         if (self.width, self.height) == (w, h) {
             return;
         }
@@ -530,6 +532,36 @@ mod tests {
     /// The response inside boxes is the whole-frame response, bit for bit,
     /// also at the image border and for overlapping boxes; candidates come
     /// from inside the boxes only, each once, in row-major order.
+    /// After `size_for`, a frame of that size finds every buffer in place.
+    #[test]
+    fn sizing_ahead_leaves_the_first_frame_nothing_to_allocate() {
+        let (w, h) = (61usize, 47usize);
+        let data = vec![7u8; w * h];
+        let img = GrayView::new(w, h, &data).unwrap();
+        let mut harris = Harris::new(HarrisParams::default()).unwrap();
+        harris.size_for(w, h);
+        let buffers = |hr: &Harris| -> Vec<(*const f32, usize)> {
+            hr.planes
+                .iter()
+                .chain(&hr.row_sum)
+                .chain([&hr.response])
+                .map(|b| (b.as_ptr(), b.len()))
+                .collect()
+        };
+        let before = buffers(&harris);
+        assert!(before.iter().all(|&(_, len)| len == w * h));
+        harris.response_in(
+            img,
+            [BBox {
+                x0: 3,
+                y0: 4,
+                x1: 20,
+                y1: 30,
+            }],
+        );
+        assert_eq!(buffers(&harris), before);
+    }
+
     #[test]
     fn response_in_boxes_is_the_whole_frame_response() {
         let (w, h) = (61usize, 47usize);
