@@ -199,6 +199,38 @@ impl Plane {
     }
 }
 
+/// The points of `coords` (x, y and z arrays) within `tol` of `plane`, as
+/// [`Plane::distance`] measures it. With `to_beat`, counting stops, with
+/// `None`, as soon as the count can no longer exceed it: a RANSAC trial only
+/// matters if it beats the best so far.
+fn count_within(
+    coords: &[Vec<f64>; 3],
+    plane: &Plane,
+    tol: f64,
+    to_beat: Option<usize>,
+) -> Option<usize> {
+    // Chunks long enough for the inner loop to vectorise.
+    const CHUNK: usize = 256;
+    let [xs, ys, zs] = coords;
+    let ([nx, ny, nz], d) = ([plane.n.x, plane.n.y, plane.n.z], plane.d);
+    let (mut count, mut left) = (0, xs.len());
+    let chunks = xs.chunks(CHUNK).zip(ys.chunks(CHUNK)).zip(zs.chunks(CHUNK));
+    for ((x, y), z) in chunks {
+        count += x
+            .iter()
+            .zip(y)
+            .zip(z)
+            // The same operations, in the same order, as `Plane::distance`.
+            .filter(|&((&x, &y), &z)| (nx * x + ny * y + nz * z - d).abs() <= tol)
+            .count();
+        left -= x.len();
+        if to_beat.is_some_and(|b| count + left <= b) {
+            return None;
+        }
+    }
+    Some(count)
+}
+
 fn to_v(p: [f32; 3]) -> Vector3<f64> {
     Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
 }
@@ -209,6 +241,9 @@ fn to_v(p: [f32; 3]) -> Vector3<f64> {
 pub struct Fuser {
     params: FuseParams,
     samples: Vec<Sample>,
+    /// The samples' points, one array per axis, for the RANSAC trials'
+    /// inner loop (the same values as `samples`, widened once).
+    coords: [Vec<f64>; 3],
     inliers: Vec<bool>,
     bins: Vec<u32>,
 }
@@ -248,6 +283,7 @@ impl Fuser {
         Ok(Self {
             params,
             samples: Vec::new(),
+            coords: Default::default(),
             inliers: Vec::new(),
             bins: vec![0; bins],
         })
@@ -392,6 +428,10 @@ impl Fuser {
             rng ^= rng << 17;
             (rng % m as u64) as usize
         };
+        for (axis, coords) in self.coords.iter_mut().enumerate() {
+            coords.clear();
+            coords.extend(self.samples.iter().map(|s| f64::from(s.p[axis])));
+        }
         let mut best: Option<(Plane, usize)> = None;
         for _ in 0..self.params.plane_trials {
             let [a, b, c] = [next(n), next(n), next(n)].map(|i| to_v(self.samples[i].p));
@@ -409,11 +449,9 @@ impl Fuser {
                 n: nz,
                 d: nz.dot(&a),
             };
-            let count = self
-                .samples
-                .iter()
-                .filter(|s| plane.distance(s.p) <= tol)
-                .count();
+            let Some(count) = count_within(&self.coords, &plane, tol, best.map(|(_, c)| c)) else {
+                continue;
+            };
             if best.is_none_or(|(_, c)| count > c) {
                 best = Some((plane, count));
             }
@@ -669,6 +707,41 @@ pub(crate) mod tests {
             plane.tilt_deg
         );
         assert!((plane.z_mm - 20.0).abs() < 0.3, "z {}", plane.z_mm);
+    }
+
+    /// The trials' counting: exact when it answers, and it gives up only on
+    /// a plane that cannot beat the count to beat.
+    #[test]
+    fn counting_stops_only_for_planes_that_cannot_win() {
+        // 1000 points, a share of them on the plane z = 10 + 0.1 x.
+        let points: Vec<[f32; 3]> = (0..1000)
+            .map(|i| {
+                let (x, y) = ((i % 40) as f32, (i / 40) as f32);
+                let z = 10.0 + 0.1 * x + if i % 3 == 0 { 2.0 * hash(i, 7) } else { 0.0 };
+                [x, y, z]
+            })
+            .collect();
+        let coords: [Vec<f64>; 3] =
+            std::array::from_fn(|a| points.iter().map(|p| f64::from(p[a])).collect());
+        let n = Vector3::new(-0.1, 0.0, 1.0).normalize();
+        for plane in [
+            Plane { n, d: n.z * 10.0 },
+            Plane {
+                n: Vector3::z(),
+                d: 11.0,
+            },
+        ] {
+            let exact = points.iter().filter(|&&p| plane.distance(p) <= 0.5).count();
+            assert_eq!(count_within(&coords, &plane, 0.5, None), Some(exact));
+            for to_beat in [0, exact / 2, exact - 1, exact, exact + 1, 999, 1000] {
+                match count_within(&coords, &plane, 0.5, Some(to_beat)) {
+                    Some(c) => assert_eq!(c, exact, "to beat {to_beat}"),
+                    None => assert!(exact <= to_beat, "gave up on {exact} > {to_beat}"),
+                }
+            }
+            // It gives up early on a plane far behind.
+            assert_eq!(count_within(&coords, &plane, 0.5, Some(1000)), None);
+        }
     }
 
     #[test]
