@@ -734,6 +734,7 @@ fn swap_vertical(ws: &mut Workspace) {
 /// # Safety
 /// `s` valid for `dp` reads.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 unsafe fn decide_pixel<L: Lanes>(
     g: &Geometry,
     params: &StereoParams,
