@@ -431,7 +431,9 @@ unsafe fn one_pass<L: Lanes>(
             total.wrapping_add(((r + 1) % 2) * plane),
         );
         ws.horizontal[..2 * dp].fill(0);
-        let (h_a, h_b) = (ws.horizontal.as_mut_ptr(), ws.horizontal[dp..].as_mut_ptr());
+        // Both from one pointer: a second `as_mut_ptr` would invalidate the first.
+        let h_a = ws.horizontal.as_mut_ptr();
+        let h_b = h_a.wrapping_add(dp);
         let (mut min_a, mut min_b) = (0, 0);
         let (prev, cur) = (ws.vertical_prev.as_ptr(), ws.vertical_cur.as_mut_ptr());
         let (prev_min, cur_min) = (&ws.vertical_prev_min, &mut ws.vertical_cur_min);
