@@ -57,6 +57,9 @@ impl SpeckleFilter {
         size.clear();
         for y in 0..h {
             let row = &disp[y * w..(y + 1) * w];
+            // The last pair of runs united: along a run, the pixels above
+            // mostly lie in one run too, and uniting them again is a no-op.
+            let mut united = (NONE, NONE);
             for x in 0..w {
                 let p = y * w + x;
                 let d = row[x];
@@ -73,7 +76,8 @@ impl SpeckleFilter {
                 };
                 run_of[p] = run;
                 size[run as usize] += 1;
-                if y > 0 && joined(disp[p - w], d) {
+                if y > 0 && joined(disp[p - w], d) && united != (run, run_of[p - w]) {
+                    united = (run, run_of[p - w]);
                     unite(parent, run, run_of[p - w]);
                 }
             }
