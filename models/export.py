@@ -5,7 +5,7 @@ import argparse
 
 import torch
 
-from net import OUTPUTS, PickNet
+from net import DILATIONS, OUTPUTS, PickNet
 
 INPUT_H, INPUT_W = 544, 680
 
@@ -23,11 +23,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--checkpoint", help="state_dict from train.py; random weights if absent")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--dilations", type=int, nargs="+", default=DILATIONS,
+                    help="dilations of the 1/8 blocks, as the checkpoint was trained (net.py)")
     ap.add_argument("--height", type=int, default=INPUT_H)
     ap.add_argument("--width", type=int, default=INPUT_W)
     args = ap.parse_args()
     torch.manual_seed(0)
-    model = PickNet()
+    model = PickNet(dilations=tuple(args.dilations))
     if args.checkpoint:
         model.load_state_dict(torch.load(args.checkpoint, map_location="cpu"))
     export(model, args.out, args.height, args.width)

@@ -13,6 +13,9 @@ import torch
 from torch import nn
 
 OUTPUTS = ("face", "core")
+# Dilations of the 1/8 blocks after the stride-2 one, as the committed model
+# (train.py and export.py --dilations; README.md, Design, for what more costs).
+DILATIONS = (1, 2, 1)
 
 
 def sep(cin, cout, stride=1, dilation=1):
@@ -37,15 +40,15 @@ class Up(nn.Module):
 
 
 class PickNet(nn.Module):
-    def __init__(self, c1=16, c2=32, c3=64):
+    def __init__(self, c1=16, c2=32, c3=64, dilations=DILATIONS):
         super().__init__()
         # Few input channels make the full-resolution stem cheap in tract.
         self.stem = nn.Sequential(nn.Conv2d(1, c1, 3, 2, 1), nn.ReLU(inplace=True))
         self.enc2 = nn.Sequential(sep(c1, c2, 2), sep(c2, c2))
         # At 1/8 a dilated block widens the receptive field past a 10 mm
-        # face (about 40 input px) so that the core lands in its centre.
-        self.enc3 = nn.Sequential(sep(c2, c3, 2), sep(c3, c3), sep(c3, c3, dilation=2),
-                                  sep(c3, c3))
+        # face (about 40 input px) so that the core lands in its centre. A
+        # dilation of 4 costs tract no more than 2; more width does (Design).
+        self.enc3 = nn.Sequential(sep(c2, c3, 2), *[sep(c3, c3, dilation=d) for d in dilations])
         self.up3 = Up(c3, c2)
         self.dec2 = sep(c2, c2)
         self.up2 = Up(c2, c1)

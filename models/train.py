@@ -16,9 +16,22 @@ import torch.nn.functional as F
 
 import data
 from export import INPUT_H, INPUT_W, export
-from net import PickNet
+from net import DILATIONS, PickNet
 
 CROP = 128  # default square training crop (the net is fully convolutional)
+RING = 12  # output cells around a face where its cast shadow falls
+
+
+def hard_cells(face, touch):
+    """Where crops are centred besides faces: 1 on face borders and where
+    two faces meet (gaps, merges), 2 on the floor within RING cells of a
+    face (cast shadows of a face's size, the largest share of the false
+    detections on the floor)."""
+    ring = cv2.dilate(face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * RING + 1,) * 2))
+    inner = cv2.erode(face, np.ones((3, 3), np.uint8))
+    hard = np.where(ring > face, 2, 0).astype(np.uint8)
+    hard[(face > inner) | (touch > 0)] = 1
+    return hard
 
 
 def load(directories):
@@ -32,12 +45,17 @@ def load(directories):
             touches.append(t)
     if not images:
         raise SystemExit(f"no images in {directories}")
-    return np.stack(images), np.stack(faces), np.stack(cores), np.stack(touches)
+    hards = [hard_cells(f, t) for f, t in zip(faces, touches)]
+    return np.stack(images), np.stack(faces), np.stack(cores), np.stack(touches), np.stack(hards)
 
 
-def batch(rng, images, faces, cores, touches, n, crop=CROP):
+def batch(rng, images, faces, cores, touches, hards, n, crop=CROP, centres=(0.5, 0.0, 0.0)):
     """Random crops with scale, flips, 90-degree turns, lighting and noise.
-    Targets: face, core, then the touch map the loss weights with."""
+    `centres`: the shares of crops centred on a face cell, on a face border
+    or touch cell, and on the floor near a face (`hard_cells`); the rest
+    fall anywhere. Targets: face, core, then the touch map the loss weights
+    with."""
+    bounds = np.cumsum(centres)
     xs = np.empty((n, 1, crop, crop), np.float32)
     ts = np.empty((n, 3, crop // 2, crop // 2), np.float32)
     for b in range(n):
@@ -45,10 +63,17 @@ def batch(rng, images, faces, cores, touches, n, crop=CROP):
         # Scale jitter of +-12 % stands for layer height and lens spread.
         s = math.exp(rng.uniform(-0.12, 0.12))
         c = int(crop / s) // 2 * 2
-        # Half the crops hold workpieces (the bin is mostly empty floor), half
-        # fall anywhere, so that walls and corners are seen as background.
-        fy, fx = np.nonzero(faces[i])
-        if len(fy) and rng.random() < 0.5:
+        # Crops centred on workpieces (the bin is mostly empty floor), on
+        # the cells that decide merges and false detections, and anywhere,
+        # so that walls and corners are seen as background.
+        kind = int(np.searchsorted(bounds, rng.random(), side="right"))
+        if kind == 0:
+            fy, fx = np.nonzero(faces[i])
+        elif kind < len(centres):
+            fy, fx = np.nonzero(hards[i] == kind)
+        else:
+            fy = fx = ()
+        if len(fy):
             k = rng.integers(len(fy))
             y = 2 * fy[k] - rng.integers(c // 8, c - c // 8)
             x = 2 * fx[k] - rng.integers(c // 8, c - c // 8)
@@ -112,6 +137,12 @@ def main():
                     help="extra loss weight on cells where two faces meet")
     ap.add_argument("--hard-fraction", type=float, default=0.0,
                     help="add the mean loss of this fraction of the hardest cells (0: off)")
+    ap.add_argument("--centres", type=float, nargs=3, default=(0.5, 0.0, 0.0),
+                    metavar=("FACE", "BORDER", "NEAR"),
+                    help="shares of crops centred on a face, a face border or touch, the floor "
+                         "near a face (the rest: anywhere)")
+    ap.add_argument("--dilations", type=int, nargs="+", default=DILATIONS,
+                    help="dilations of the 1/8 blocks after the stride-2 one (net.py)")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--minutes", type=float, default=0,
                     help="also stop (and end the schedule) after this much training time (0: no limit)")
@@ -132,10 +163,10 @@ def main():
     rng = np.random.default_rng(args.seed)
 
     t0 = time.time()
-    images, faces, cores, touches = load(args.data)
+    images, faces, cores, touches, hards = load(args.data)
     print(f"loaded {len(images)} images in {time.time() - t0:.0f} s", flush=True)
 
-    model = PickNet()
+    model = PickNet(dilations=tuple(args.dilations))
     if args.init:
         model.load_state_dict(torch.load(args.init, map_location="cpu"))
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
@@ -154,7 +185,8 @@ def main():
     for step in range(1, args.steps + 1):
         for group in opt.param_groups:
             group["lr"] = args.lr * min(1.0, step / warm) * 0.5 * (1 + math.cos(math.pi * progress(step)))
-        x, t = batch(rng, images, faces, cores, touches, args.batch, args.crop)
+        x, t = batch(rng, images, faces, cores, touches, hards, args.batch, args.crop,
+                     args.centres)
         loss = loss_fn(model(x), t, args.touch_weight, args.hard_fraction)
         opt.zero_grad()
         loss.backward()
