@@ -66,12 +66,14 @@ def batch(rng, images, faces, cores, touches, hards, n, crop=CROP, centres=(0.5,
         # Crops centred on workpieces (the bin is mostly empty floor), on
         # the cells that decide merges and false detections, and anywhere,
         # so that walls and corners are seen as background.
-        kind = int(np.searchsorted(bounds, rng.random(), side="right"))
-        if kind == 0:
-            fy, fx = np.nonzero(faces[i])
-        elif kind < len(centres):
+        # An image without faces draws nothing here (no border or floor
+        # near a face either): with the default shares this is draw for
+        # draw the committed model's training.
+        fy, fx = np.nonzero(faces[i])
+        kind = int(np.searchsorted(bounds, rng.random(), side="right")) if len(fy) else len(centres)
+        if 0 < kind < len(centres):
             fy, fx = np.nonzero(hards[i] == kind)
-        else:
+        elif kind == len(centres):
             fy = fx = ()
         if len(fy):
             k = rng.integers(len(fy))
