@@ -364,6 +364,14 @@ pub struct BenchArgs {
     /// Also write the disparity of the first thread count (PFM).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the rectified pair the matcher saw into this folder
+    /// (`left.png`, `right.png`, `rectification.json` with Q, band and
+    /// ROI), and with --truth-depth the true disparity of each rectified
+    /// left pixel (`truth-disparity.pfm`, +inf where unknown), so that
+    /// other matchers can be run and scored on the very same input
+    /// (bench/compare_stereo.py --twin).
+    #[arg(long)]
+    pub save_rectified: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -444,6 +452,85 @@ fn depth_error(setup: &Setup, disp: &[u16], truth: &Pfm) -> Option<DepthError> {
     })
 }
 
+/// The true disparity (px) of every rectified left pixel: its ray goes
+/// back into the raw left image, meets the truth's depth there (nearest
+/// pixel), and the point is projected into both rectified views.
+fn truth_disparity(setup: &Setup, truth: &Pfm) -> Option<Pfm> {
+    let (rig, rect) = setup.calibrated.as_ref()?;
+    let (w, h) = (setup.left.width, setup.left.height);
+    let (f, cx, cy) = (rect.focal(), rect.p1[(0, 2)], rect.p1[(1, 2)]);
+    let r1t = rect.r1.transpose();
+    let mut data = vec![f32::INFINITY; w * h];
+    for (i, out) in data.iter_mut().enumerate() {
+        let (u, v) = ((i % w) as f64, (i / w) as f64);
+        let ray = r1t * nalgebra::Vector3::new((u - cx) / f, (v - cy) / f, 1.0);
+        if ray.z <= 1e-9 {
+            continue;
+        }
+        let Some(px) = rig.left.project(&nalgebra::Point3::from(ray)) else {
+            continue;
+        };
+        let (x, y) = (px.x.round(), px.y.round());
+        if x < 0.0 || y < 0.0 || x >= truth.width as f64 || y >= truth.height as f64 {
+            continue;
+        }
+        let t = f64::from(truth.data[y as usize * truth.width + x as usize]);
+        if !(t.is_finite() && t > 0.0) {
+            continue;
+        }
+        let p_left = nalgebra::Point3::from(ray * (t / ray.z));
+        if let Some((_, d)) = rect.project_left(rig, &p_left) {
+            *out = d as f32;
+        }
+    }
+    Some(Pfm {
+        width: w,
+        height: h,
+        data,
+    })
+}
+
+#[derive(Serialize)]
+struct SavedRectification {
+    width: usize,
+    height: usize,
+    /// Rectified left pixel and disparity (u, v, d, 1) to the rectified
+    /// left camera frame, homogeneous (mm); `None` for a pair given rectified.
+    q: Option<[[f64; 4]; 4]>,
+    band: [u16; 2],
+    roi: [usize; 4],
+}
+
+/// See [`BenchArgs::save_rectified`].
+fn save_rectified(dir: &Path, setup: &Setup, roi: Roi, truth: Option<&Pfm>) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, img) in [("left.png", &setup.left), ("right.png", &setup.right)] {
+        let path = dir.join(name);
+        image::GrayImage::from_raw(img.width as u32, img.height as u32, img.pixels.clone())
+            .context("image buffer size")?
+            .save(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let q = setup
+        .calibrated
+        .as_ref()
+        .map(|(_, rect)| std::array::from_fn(|r| std::array::from_fn(|c| rect.q[(r, c)])));
+    let saved = SavedRectification {
+        width: setup.left.width,
+        height: setup.left.height,
+        q,
+        band: [setup.band.dmin, setup.band.dmax],
+        roi: [roi.x0, roi.y0, roi.x1, roi.y1],
+    };
+    let path = dir.join("rectification.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&saved)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    if let Some(t) = truth.and_then(|t| truth_disparity(setup, t)) {
+        t.save(&dir.join("truth-disparity.pfm"))?;
+    }
+    Ok(())
+}
+
 fn backend(name: &str) -> anyhow::Result<Backend> {
     Ok(match name {
         "auto" => Backend::detect(),
@@ -506,6 +593,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
             ));
             if let Some(out) = &args.out {
                 Pfm::from_disparity16(setup.left.width, setup.left.height, &disp).save(out)?;
+            }
+            if let Some(dir) = &args.save_rectified {
+                save_rectified(dir, &setup, roi, truth.as_ref())?;
             }
         }
     }
