@@ -31,7 +31,7 @@ use crate::vision::rectify::{
     Rectification, RectifyError, RemapTable, WorkingVolume, DEFAULT_ALPHA,
 };
 use crate::vision::segment::{SegmentConfig, SegmentError, Segmenter};
-use crate::vision::stereo::{Resolution, StereoError, StereoMatcher, StereoParams};
+use crate::vision::stereo::{FlatPenalties, Resolution, StereoError, StereoMatcher, StereoParams};
 
 /// Pixels of margin around the working volume's projection and band.
 const VOLUME_MARGIN_PX: f64 = 8.0;
@@ -125,6 +125,11 @@ impl PerceptionSettings {
             stereo: StereoParams {
                 p1: config.stereo.p1,
                 p2: config.stereo.p2,
+                flat: (config.stereo.flat_step > 0).then_some(FlatPenalties {
+                    step: config.stereo.flat_step,
+                    p1: config.stereo.flat_p1,
+                    p2: config.stereo.flat_p2,
+                }),
                 uniqueness_percent: config.stereo.uniqueness,
                 threads: 2,
                 resolution: match config.stereo.resolution {

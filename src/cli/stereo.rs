@@ -13,7 +13,7 @@ use crate::vision::pfm::Pfm;
 use crate::vision::rectify::{Rectification, WorkingVolume, DEFAULT_ALPHA};
 use crate::vision::stereo::simd::Backend;
 use crate::vision::stereo::{
-    Band, Paths, Resolution, Roi, StereoMatcher, StereoParams, INVALID_DISPARITY,
+    Band, FlatPenalties, Paths, Resolution, Roi, StereoMatcher, StereoParams, INVALID_DISPARITY,
 };
 
 /// Match a stereo pair: census + semi-global matching in fixed point.
@@ -81,6 +81,17 @@ pub struct MatcherArgs {
     /// Large disparity step penalty (census bits, at most 193).
     #[arg(long, default_value_t = StereoParams::default().p2)]
     pub p2: u16,
+    /// Where the intensity step between a pixel and its predecessor on a
+    /// path is below this many grey levels, the path uses --flat-p1 and
+    /// --flat-p2 instead (0: the same penalties everywhere).
+    #[arg(long, default_value_t = StereoParams::default().flat.map_or(0, |f| f.step))]
+    pub flat_step: u8,
+    /// P1 on flat steps (census bits).
+    #[arg(long, default_value_t = StereoParams::default().flat.map_or(80, |f| f.p1))]
+    pub flat_p1: u16,
+    /// P2 on flat steps (census bits, at most 193).
+    #[arg(long, default_value_t = StereoParams::default().flat.map_or(193, |f| f.p2))]
+    pub flat_p2: u16,
     /// Uniqueness margin, percent (0 disables).
     #[arg(long, default_value_t = StereoParams::default().uniqueness_percent)]
     pub uniqueness: u8,
@@ -106,6 +117,11 @@ impl MatcherArgs {
         Ok(StereoParams {
             p1: self.p1,
             p2: self.p2,
+            flat: (self.flat_step > 0).then_some(FlatPenalties {
+                step: self.flat_step,
+                p1: self.flat_p1,
+                p2: self.flat_p2,
+            }),
             paths: self.paths,
             uniqueness_percent: self.uniqueness,
             lr_max_diff: u16::try_from(self.lr_max_diff).ok(),

@@ -381,6 +381,12 @@ pub struct Stereo {
     pub p1: u16,
     /// Penalty for a larger step; above `p1`.
     pub p2: u16,
+    /// Where neighbouring pixels differ by less than this many grey levels
+    /// (low-texture surfaces), `flat_p1` and `flat_p2` apply instead; 0:
+    /// `p1` and `p2` everywhere.
+    pub flat_step: u8,
+    pub flat_p1: u16,
+    pub flat_p2: u16,
     /// Percent by which the best cost must beat the second best.
     pub uniqueness: u8,
     /// Match the rectified pair at full or half resolution.
@@ -403,6 +409,9 @@ impl Default for Stereo {
             disparity: Disparity::Auto,
             p1: 10,
             p2: 120,
+            flat_step: 0,
+            flat_p1: 120,
+            flat_p2: 193,
             uniqueness: 10,
             resolution: StereoResolution::Half,
         }

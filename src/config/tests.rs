@@ -120,6 +120,11 @@ fn inconsistent_values_name_the_dependent_key() {
         message,
         "config/cell.toml:3:1: stereo.p2: must be between 51 and 193, got 40"
     );
+    let message = error_of("[stereo]\nflat_step = 4\nflat_p1 = 50\nflat_p2 = 200\n");
+    assert_eq!(
+        message,
+        "config/cell.toml:4:1: stereo.flat_p2: must be between 50 and 193, got 200"
+    );
     let message = error_of("[budgets]\nstereo_ms = 900\n");
     assert_eq!(
         message,

@@ -222,6 +222,15 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
         st.p1.saturating_add(1),
         crate::vision::stereo::MAX_P2,
     )?;
+    if st.flat_step > 0 {
+        range("stereo.flat_p1", st.flat_p1, 1, 1_000)?;
+        range(
+            "stereo.flat_p2",
+            st.flat_p2,
+            st.flat_p1,
+            crate::vision::stereo::MAX_P2,
+        )?;
+    }
     range("stereo.uniqueness", st.uniqueness, 0, 100)?;
 
     range("fusion.bin_width_mm", c.fusion.bin_width_mm, 0.05, 5.0)?;

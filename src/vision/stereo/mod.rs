@@ -124,6 +124,19 @@ pub enum Paths {
     Eight,
 }
 
+/// Penalties of a path step between two pixels whose intensities differ by
+/// less than `step` grey levels (Hirschmueller's intensity-adaptive
+/// penalties, in two levels): on low-texture surfaces census costs are
+/// mostly noise, and only strong smoothing keeps the disparity from
+/// wandering by a pixel or two, while at an intensity edge, where depth
+/// edges are, the weak `p1`/`p2` keep the discontinuity sharp.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlatPenalties {
+    pub step: u8,
+    pub p1: u16,
+    pub p2: u16,
+}
+
 /// Matching parameters. Costs are in census bits (0..=62 per pixel).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StereoParams {
@@ -131,6 +144,8 @@ pub struct StereoParams {
     pub p1: u16,
     /// Penalty for a larger step (at most [`MAX_P2`], so that path costs fit a byte).
     pub p2: u16,
+    /// Stronger penalties where the image is flat, or `None`.
+    pub flat: Option<FlatPenalties>,
     pub paths: Paths,
     /// The best cost must beat every non-adjacent disparity by this margin,
     /// percent (0 disables).
@@ -151,9 +166,16 @@ pub struct StereoParams {
 impl Default for StereoParams {
     fn default() -> Self {
         StereoParams {
-            // Tuned on Middlebury Motorcycle (bench/compare_stereo.py).
+            // Tuned on Middlebury Motorcycle (bench/compare_stereo.py); the
+            // flat penalties also on the twin's renders (docs/stereo.md,
+            // round 6).
             p1: 14,
             p2: 96,
+            flat: Some(FlatPenalties {
+                step: 4,
+                p1: 120,
+                p2: 193,
+            }),
             paths: Paths::Four,
             uniqueness_percent: 5,
             lr_max_diff: Some(1),
@@ -270,6 +292,17 @@ impl StereoMatcher {
                     params.p1, params.p2
                 ),
             });
+        }
+        if let Some(f) = params.flat {
+            if f.p2 > MAX_P2 || f.p1 > f.p2 {
+                return Err(StereoError::BadParam {
+                    name: "flat p1/p2",
+                    message: format!(
+                        "need p1 <= p2 <= {MAX_P2}, got p1 = {}, p2 = {}",
+                        f.p1, f.p2
+                    ),
+                });
+            }
         }
         if params.uniqueness_percent >= 100 {
             return Err(StereoError::BadParam {

@@ -2,7 +2,9 @@
 //!
 //! Costs are census Hamming distances in u16 (padding lanes get
 //! [`PAD_COST`] more), path costs are u16:
-//! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`.
+//! `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d±1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`,
+//! where P1 and P2 are the flat ones if the intensities of p and p - r
+//! differ by less than the flat step ([`StereoParams::flat`]).
 //!
 //! With [`Paths::FourDown`](super::Paths::FourDown) (left to right, right
 //! to left, from above, from above-left), one pass down the band: see
@@ -78,6 +80,8 @@ pub struct Workspace {
     vertical_prev_min: Vec<u16>,
     vertical_cur_min: Vec<u16>,
     right: RightWinners,
+    /// Up to four rows of packed path penalties ([`Penalties::row`]).
+    penalties: Vec<u32>,
     /// Per minimum cost `m`, the uniqueness bound `ceil(m * 100 / (100 - u))`
     /// (see [`decide_pixel`]; a table, not a division per pixel).
     below: Vec<u16>,
@@ -119,6 +123,7 @@ impl Workspace {
             vertical_prev_min: vec![0; dirs * (rw + 2)],
             vertical_cur_min: vec![0; dirs * (rw + 2)],
             right: RightWinners::new(w),
+            penalties: vec![0; 4 * rw],
             below: uniqueness_bounds(params),
         }
     }
@@ -172,6 +177,9 @@ struct PathStep {
     /// it is overwritten).
     cur: *mut u16,
     guarded: bool,
+    /// The path's penalties at this pixel.
+    p1: u16,
+    p2: u16,
 }
 
 /// `M` path steps through one pixel with matching costs `cost`, vector by
@@ -189,8 +197,6 @@ unsafe fn steps<L: Lanes, const M: usize>(
     paths: &[PathStep; M],
     mut emit: impl FnMut(usize, L::V),
     dp: usize,
-    p1: u16,
-    p2: u16,
 ) -> [u16; M] {
     // Plain loops, not `array::map`: a closure run by `map` is compiled
     // without the caller's target features, so the intrinsics in it would
@@ -198,13 +204,14 @@ unsafe fn steps<L: Lanes, const M: usize>(
     let n = dp / L::N;
     let sentinel = L::splat(u16::MAX);
     let (mut pm, mut cap, mut here) = ([sentinel; M], [sentinel; M], [sentinel; M]);
+    let mut p1 = [sentinel; M];
     for (m, p) in paths.iter().enumerate() {
         pm[m] = L::splat(p.prev_min);
-        cap[m] = L::splat(p.prev_min.saturating_add(p2));
+        p1[m] = L::splat(p.p1);
+        cap[m] = L::splat(p.prev_min.saturating_add(p.p2));
         // SAFETY: prev holds dp >= N elements.
         here[m] = unsafe { L::load(p.prev) };
     }
-    let p1 = L::splat(p1);
     let mut new_min = [sentinel; M];
     let mut before = [sentinel; M];
     // SAFETY: every offset below is < dp, the caller's bound.
@@ -228,7 +235,7 @@ unsafe fn steps<L: Lanes, const M: usize>(
                     )
                 };
                 // Every term is >= prev_min, so the subtraction cannot wrap.
-                let best = L::min(L::min(here[m], L::adds(neighbours, p1)), cap[m]);
+                let best = L::min(L::min(here[m], L::adds(neighbours, p1[m])), cap[m]);
                 let value = L::add(c, L::sub(best, pm[m]));
                 L::store(p.cur.add(k * L::N), value);
                 sum = L::add(sum, value);
@@ -361,12 +368,12 @@ pub unsafe fn match_band<L: Lanes>(
             // The common padded band widths as constants: the compiler then
             // unrolls the loops over a pixel's vectors.
             super::Paths::FourDown => match g.padded() {
-                64 => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, 64),
-                128 => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, 128),
-                dp => one_pass::<L>(g, params, ws, rows, y_start, out_start, out, dp),
+                64 => one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out, 64),
+                128 => one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out, 128),
+                dp => one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out, dp),
             },
             super::Paths::Four | super::Paths::Eight => {
-                two_pass::<L>(g, params, ws, rows, y_start, out_start, out)
+                two_pass::<L>(g, params, ws, left, rows, y_start, out_start, out)
             }
         }
     }
@@ -392,6 +399,7 @@ unsafe fn one_pass<L: Lanes>(
     g: &Geometry,
     params: &StereoParams,
     ws: &mut Workspace,
+    image: &[u8],
     rows: usize,
     y_start: usize,
     out_start: usize,
@@ -400,7 +408,8 @@ unsafe fn one_pass<L: Lanes>(
 ) {
     debug_assert_eq!(dp, g.padded());
     let (rw, w) = (g.roi_width(), g.width);
-    let (p1, p2) = (params.p1, params.p2);
+    let pen = Penalties::new(params);
+    let image_row = |y: usize| &image[y * w..(y + 1) * w];
     let out_rows = out.len() / w;
     let slot = dp + GUARD;
     let dir_slots = rw + 2;
@@ -415,11 +424,25 @@ unsafe fn one_pass<L: Lanes>(
         // Across row r (cost and sum slot r % 2), back over row r - 1.
         let across = r < rows;
         let back = r > 0 && decides(r - 1);
+        // Image rows of this row, the one above it (itself at the top,
+        // where the paths start anyway) and the row swept back over.
+        let y = (y_start + r).min(g.height - 1);
+        let (row, up) = (image_row(y), image_row(y.saturating_sub(1)));
+        let row_back = image_row((y_start + r).saturating_sub(1));
         let along = across && decides(r);
         if across {
             // SAFETY: the CPU supports L (the caller's contract).
             unsafe { cost_row::<L>(g, ws, r, r % 2, dp) };
         }
+        // Per pixel of this row: above, above-left, left; of the row swept
+        // back over: right.
+        let (pen_above, rest) = ws.penalties.split_at_mut(rw);
+        let (pen_above_left, rest) = rest.split_at_mut(rw);
+        let (pen_left, pen_right) = rest.split_at_mut(rw);
+        pen.row(g, row, up, ONE_PASS_DIRS[0], pen_above);
+        pen.row(g, row, up, ONE_PASS_DIRS[1], pen_above_left);
+        pen.row(g, row, row, -1, pen_left);
+        pen.row(g, row_back, row_back, 1, pen_right);
         let plane = rw * dp;
         let (cost_a, cost_b) = (
             ws.cost[(r % 2) * plane..].as_ptr(),
@@ -449,8 +472,9 @@ unsafe fn one_pass<L: Lanes>(
         for i in 0..rw {
             if across {
                 // Slot 0 stays zero: a path starting at the edge.
-                let vertical = |k: usize, dx: isize| {
+                let vertical = |k: usize, dx: isize, penalties: u32| {
                     let from = k * dir_slots + (i as isize + 1 + dx) as usize;
+                    let (p1, p2) = Penalties::unpack(penalties);
                     // SAFETY: from and i + 1 are < rw + 2 guarded slots of direction k.
                     unsafe {
                         PathStep {
@@ -458,11 +482,14 @@ unsafe fn one_pass<L: Lanes>(
                             prev_min: prev_min[from],
                             cur: cur.add((k * dir_slots + i + 1) * slot + GUARD),
                             guarded: true,
+                            p1,
+                            p2,
                         }
                     }
                 };
-                let (above, above_left) =
-                    (vertical(0, ONE_PASS_DIRS[0]), vertical(1, ONE_PASS_DIRS[1]));
+                let above = vertical(0, ONE_PASS_DIRS[0], pen_above[i]);
+                let above_left = vertical(1, ONE_PASS_DIRS[1], pen_above_left[i]);
+                let (lp1, lp2) = Penalties::unpack(pen_left[i]);
                 let o = i * dp;
                 // SAFETY: pixel i's dp costs and sums lie inside their rows;
                 // h_a holds dp.
@@ -473,19 +500,19 @@ unsafe fn one_pass<L: Lanes>(
                             prev_min: min_a,
                             cur: h_a,
                             guarded: false,
+                            p1: lp1,
+                            p2: lp2,
                         };
                         let [a, b, c] = steps::<L, 3>(
                             cost_a.add(o),
                             &[above, above_left, left],
                             |k, v| L::store(total_a.add(o + k), v),
                             dp,
-                            p1,
-                            p2,
                         );
                         min_a = c;
                         [a, b]
                     } else {
-                        steps::<L, 2>(cost_a.add(o), &[above, above_left], |_, _| {}, dp, p1, p2)
+                        steps::<L, 2>(cost_a.add(o), &[above, above_left], |_, _| {}, dp)
                     }
                 };
                 cur_min[i + 1] = mins[0];
@@ -494,11 +521,14 @@ unsafe fn one_pass<L: Lanes>(
             if let Some(row) = &mut back_row {
                 let i = rw - 1 - i;
                 let (o, x) = (i * dp, g.roi.x0 + i);
+                let (rp1, rp2) = Penalties::unpack(pen_right[i]);
                 let right_path = PathStep {
                     prev: h_b,
                     prev_min: min_b,
                     cur: h_b,
                     guarded: false,
+                    p1: rp1,
+                    p2: rp2,
                 };
                 // SAFETY: as above; h_b holds dp.
                 unsafe {
@@ -507,8 +537,6 @@ unsafe fn one_pass<L: Lanes>(
                         &[right_path],
                         add_into::<L>(total_b.add(o)),
                         dp,
-                        p1,
-                        p2,
                     );
                     row[x] = decide_pixel::<L>(
                         g,
@@ -532,6 +560,73 @@ unsafe fn one_pass<L: Lanes>(
     }
 }
 
+/// The penalties of one path step, from the intensity step between the
+/// pixel and its predecessor on the path (see [`StereoParams::flat`]).
+/// They are worked out a row at a time, outside the pixel loops, as
+/// `p1 | p2 << 16`.
+#[derive(Clone, Copy)]
+struct Penalties {
+    edge: u32,
+    flat: u32,
+    /// Steps below this many grey levels are flat; 0: none is.
+    flat_below: u8,
+}
+
+impl Penalties {
+    fn new(params: &StereoParams) -> Penalties {
+        let pack = |p1: u16, p2: u16| u32::from(p1) | u32::from(p2) << 16;
+        let edge = pack(params.p1, params.p2);
+        match params.flat {
+            Some(f) => Penalties {
+                edge,
+                flat: pack(f.p1, f.p2),
+                flat_below: f.step,
+            },
+            None => Penalties {
+                edge,
+                flat: edge,
+                flat_below: 0,
+            },
+        }
+    }
+
+    /// Into `out[i]`, the penalties of every ROI pixel `i` of image row
+    /// `row`, whose predecessor on the path lies in `prev_row` at column
+    /// `x + dx` (clamped into the image).
+    fn row(&self, g: &Geometry, row: &[u8], prev_row: &[u8], dx: isize, out: &mut [u32]) {
+        let (x0, x1) = (g.roi.x0, g.roi.x1);
+        let at = |x: usize| (x as isize + dx).clamp(0, g.width as isize - 1) as usize;
+        // The columns whose predecessor is clamped by themselves, so that
+        // the rest is one shifted, vectorisable walk.
+        let hi = x1.min(g.width - dx.max(0) as usize);
+        let lo = x0.max((-dx).max(0) as usize).min(hi);
+        let pick = |a: u8, b: u8| {
+            if a.abs_diff(b) < self.flat_below {
+                self.flat
+            } else {
+                self.edge
+            }
+        };
+        for x in (x0..lo).chain(hi..x1) {
+            out[x - x0] = pick(row[x], prev_row[at(x)]);
+        }
+        let from = (lo as isize + dx) as usize;
+        for ((o, &a), &b) in out[lo - x0..hi - x0]
+            .iter_mut()
+            .zip(&row[lo..hi])
+            .zip(&prev_row[from..from + (hi - lo)])
+        {
+            *o = pick(a, b);
+        }
+    }
+
+    /// (P1, P2) of a packed entry.
+    #[inline(always)]
+    fn unpack(p: u32) -> (u16, u16) {
+        (p as u16, (p >> 16) as u16)
+    }
+}
+
 /// Column offsets of the vertical paths of [`one_pass`]: from the pixel
 /// above, and from the one above-left.
 const ONE_PASS_DIRS: [isize; 2] = [0, -1];
@@ -542,17 +637,24 @@ const ONE_PASS_DIRS: [isize; 2] = [0, -1];
 /// # Safety
 /// The CPU supports the instructions of `L`; the census rows are computed.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 unsafe fn two_pass<L: Lanes>(
     g: &Geometry,
     params: &StereoParams,
     ws: &mut Workspace,
+    image: &[u8],
     rows: usize,
     y_start: usize,
     out_start: usize,
     out: &mut [u16],
 ) {
     let (dp, rw) = (g.padded(), g.roi_width());
-    let (p1, p2) = (params.p1, params.p2);
+    let pen = Penalties::new(params);
+    // Image row y (clamped: a path starting at an edge ignores its penalties).
+    let image_row = |y: usize| {
+        let y = y.min(g.height - 1);
+        &image[y * g.width..(y + 1) * g.width]
+    };
     let dirs = vertical_dirs(params.paths);
     let plane = rw * dp;
     let row_bytes = dirs.len() * plane;
@@ -563,9 +665,11 @@ unsafe fn two_pass<L: Lanes>(
     for r in 0..rows {
         // SAFETY: the CPU supports L (the caller's contract).
         unsafe { cost_row::<L>(g, ws, r, 0, dp) };
+        let y = y_start + r;
+        let rows_here = [image_row(y), image_row(y.saturating_sub(1))];
         for (k, &dx) in dirs.iter().enumerate() {
             let down = ws.down[r * row_bytes + k * plane..][..plane].as_mut_ptr();
-            vertical_path::<L>(ws, 0, k, dx, rw, dp, p1, p2, |i, o, v| {
+            vertical_path::<L>(ws, g, 0, k, dx, dp, &pen, rows_here, |i, o, v| {
                 // SAFETY: i < rw and o < dp: inside this direction's plane.
                 unsafe { L::store_u8(down.add(i * dp + o), v) }
             });
@@ -597,19 +701,23 @@ unsafe fn two_pass<L: Lanes>(
                 // SAFETY: as above.
                 unsafe { L::store(total.add(j), acc) };
             }
+            let y = y_start + r;
+            let rows_here = [image_row(y), image_row(y + 1)];
             for (k, &dx) in dirs.iter().enumerate() {
                 // Going up, a diagonal that came down-right returns up-left.
-                vertical_path::<L>(ws, q, k, -dx, rw, dp, p1, p2, |i, o, v| {
+                vertical_path::<L>(ws, g, q, k, -dx, dp, &pen, rows_here, |i, o, v| {
                     // SAFETY: i < rw, o < dp: inside the row buffer.
                     unsafe { add_into::<L>(total.add(i * dp))(o, v) }
                 });
             }
             swap_vertical(ws);
         }
+        // Row q of the group is band row top - 1 - q.
+        let group_row = |q: usize| image_row(y_start + top - 1 - q);
         if group == GROUP {
-            horizontal::<L, GROUP>(ws, rw, dp, p1, p2);
+            horizontal::<L, GROUP>(ws, g, dp, &pen, std::array::from_fn(group_row));
         } else {
-            horizontal::<L, 1>(ws, rw, dp, p1, p2);
+            horizontal::<L, 1>(ws, g, dp, &pen, [group_row(0)]);
         }
         for q in 0..group {
             let y = y_start + top - 1 - q;
@@ -632,21 +740,30 @@ const GROUP: usize = 2;
 #[inline(always)]
 fn horizontal<L: Lanes, const G: usize>(
     ws: &mut Workspace,
-    rw: usize,
+    g: &Geometry,
     dp: usize,
-    p1: u16,
-    p2: u16,
+    pen: &Penalties,
+    image_rows: [&[u8]; G],
 ) {
+    let rw = g.roi_width();
     let plane = rw * dp;
+    // Per row q, left to right (from x - 1) then right to left (from x + 1).
+    let pens = &mut ws.penalties[..2 * G * rw];
+    for (q, pair) in pens.chunks_exact_mut(2 * rw).enumerate() {
+        let (l, r) = pair.split_at_mut(rw);
+        pen.row(g, image_rows[q], image_rows[q], -1, l);
+        pen.row(g, image_rows[q], image_rows[q], 1, r);
+    }
     ws.horizontal.fill(0);
     let h = ws.horizontal.as_mut_ptr();
     let (cost, total) = (ws.cost.as_ptr(), ws.total.as_mut_ptr());
     let mut mins = [[0u16; 2]; G];
     for j in 0..rw {
-        let at = [j * dp, (rw - 1 - j) * dp];
+        let at = [j, rw - 1 - j];
         for (q, min) in mins.iter_mut().enumerate() {
             for (c, m) in min.iter_mut().enumerate() {
-                let o = q * plane + at[c];
+                let o = q * plane + at[c] * dp;
+                let (p1, p2) = Penalties::unpack(ws.penalties[(2 * q + c) * rw + at[c]]);
                 // SAFETY: o + dp <= G * plane: cost and total hold GROUP
                 // rows of rw vectors of dp; horizontal holds 2 * GROUP.
                 unsafe {
@@ -656,15 +773,10 @@ fn horizontal<L: Lanes, const G: usize>(
                         prev_min: *m,
                         cur: hp,
                         guarded: false,
-                    };
-                    [*m] = steps::<L, 1>(
-                        cost.add(o),
-                        &[path],
-                        add_into::<L>(total.add(o)),
-                        dp,
                         p1,
                         p2,
-                    );
+                    };
+                    [*m] = steps::<L, 1>(cost.add(o), &[path], add_into::<L>(total.add(o)), dp);
                 }
             }
         }
@@ -679,16 +791,19 @@ fn horizontal<L: Lanes, const G: usize>(
 #[allow(clippy::too_many_arguments)]
 fn vertical_path<L: Lanes>(
     ws: &mut Workspace,
+    g: &Geometry,
     cost_slot: usize,
     k: usize,
     dx: isize,
-    rw: usize,
     dp: usize,
-    p1: u16,
-    p2: u16,
+    pen: &Penalties,
+    [row, prev_row]: [&[u8]; 2],
     mut emit: impl FnMut(usize, usize, L::V),
 ) {
+    let rw = g.roi_width();
     let slot = dp + GUARD;
+    let pens = &mut ws.penalties[..rw];
+    pen.row(g, row, prev_row, dx, pens);
     // Direction k's slots, each after its guard, plus the guard that follows.
     let span = k * (rw + 2) * slot..(k + 1) * (rw + 2) * slot + GUARD;
     let prev = &ws.vertical_prev[span.clone()];
@@ -699,6 +814,7 @@ fn vertical_path<L: Lanes>(
     for i in 0..rw {
         // Slot 0 and slot rw + 1 stay zero: a path starting at the edge.
         let from = (i as isize + 1 + dx) as usize;
+        let (p1, p2) = Penalties::unpack(ws.penalties[i]);
         // SAFETY: from and i + 1 are < rw + 2 guarded slots; the cost row
         // holds rw vectors of dp.
         let path = PathStep {
@@ -706,17 +822,11 @@ fn vertical_path<L: Lanes>(
             prev_min: prev_min[from],
             cur: unsafe { cur.as_mut_ptr().add((i + 1) * slot + GUARD) },
             guarded: true,
+            p1,
+            p2,
         };
-        [cur_min[i + 1]] = unsafe {
-            steps::<L, 1>(
-                cost.as_ptr().add(i * dp),
-                &[path],
-                |o, v| emit(i, o, v),
-                dp,
-                p1,
-                p2,
-            )
-        };
+        [cur_min[i + 1]] =
+            unsafe { steps::<L, 1>(cost.as_ptr().add(i * dp), &[path], |o, v| emit(i, o, v), dp) };
     }
 }
 

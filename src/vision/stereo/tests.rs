@@ -95,18 +95,23 @@ fn every_backend_gives_the_same_bits() {
     let (left, right) = pair(w, h, |x, y| 12 + (x + 2 * y) / 20);
     // 37 disparities pad to 64 (a width the kernel is specialised for),
     // 70 to 96 (the general path); the padding lanes are exercised too.
+    // The same pair in a sixteenth of the contrast: most steps are flat, so
+    // both penalty levels are used.
+    let faint = |img: &[u8]| img.iter().map(|&v| v / 16).collect::<Vec<u8>>();
+    let pairs = [(left.clone(), right.clone()), (faint(&left), faint(&right))];
     let bands = [Band { dmin: 5, dmax: 42 }, Band { dmin: 3, dmax: 73 }];
-    for (band, paths) in bands
-        .into_iter()
-        .flat_map(|b| [Paths::Four, Paths::FourDown, Paths::Eight].map(|p| (b, p)))
-    {
+    for ((left, right), band, paths) in pairs.iter().flat_map(|pair| {
+        bands
+            .into_iter()
+            .flat_map(move |b| [Paths::Four, Paths::FourDown, Paths::Eight].map(|p| (pair, b, p)))
+    }) {
         let mut reference = None;
         for backend in Backend::all_supported() {
             let mut m =
                 StereoMatcher::with_backend(w, h, band, Roi::full(w, h), params(2, paths), backend)
                     .unwrap();
             let mut out = vec![0; w * h];
-            m.compute(&left, &right, &mut out).unwrap();
+            m.compute(left, right, &mut out).unwrap();
             match &reference {
                 None => reference = Some(out),
                 Some(r) => assert!(
@@ -116,6 +121,55 @@ fn every_backend_gives_the_same_bits() {
             }
         }
     }
+}
+
+/// A faint, smooth texture (a few grey levels, as a bin floor or a top
+/// face shows) with one bit of independent noise in each image: the flat
+/// penalties hold the plane where one pair of penalties lets the
+/// disparity wander.
+#[test]
+fn flat_penalties_hold_a_faint_noisy_plane() {
+    let (w, h) = (200, 120);
+    let noise = |seed: u32, i: usize| ((i as u32 ^ seed).wrapping_mul(2_654_435_761) >> 31) as u8;
+    let base = |x: f32, y: f32| {
+        100.0
+            + 2.0
+                * ((0.31 * x + 0.17 * y).sin()
+                    + 0.8 * (0.13 * x - 0.29 * y).sin()
+                    + 0.6 * (0.53 * x + 0.41 * y).sin())
+    };
+    let (mut left, mut right) = (vec![0; w * h], vec![0; w * h]);
+    for (i, (l, r)) in left.iter_mut().zip(&mut right).enumerate() {
+        let (x, y) = ((i % w) as f32, (i / w) as f32);
+        *r = base(x, y).round() as u8 + noise(7, i);
+        *l = base(x - 23.0, y).round() as u8 + noise(1, i);
+    }
+    let band = Band { dmin: 10, dmax: 42 };
+    let within_half_px = |flat| {
+        let params = StereoParams {
+            flat,
+            ..params(1, Paths::Four)
+        };
+        let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params).unwrap();
+        let mut out = vec![0; w * h];
+        m.compute(&left, &right, &mut out).unwrap();
+        let roi = m.roi();
+        let out = &out;
+        let inner: Vec<u16> = (roi.y0 + 4..roi.y1 - 4)
+            .flat_map(|y| (roi.x0 + 5..roi.x1 - 5).map(move |x| out[y * w + x]))
+            .collect();
+        let good = inner.iter().filter(|&&d| d.abs_diff(23 * 16) <= 8).count();
+        good as f64 / inner.len() as f64
+    };
+    let (without, with) = (
+        within_half_px(None),
+        within_half_px(StereoParams::default().flat),
+    );
+    // Measured: 0.847 without, 1.000 with.
+    assert!(
+        with > 0.95 && without < 0.9,
+        "within 1/2 px: {with:.3} with flat penalties, {without:.3} without"
+    );
 }
 
 #[test]
@@ -144,6 +198,24 @@ fn bad_sizes_and_bands_are_named() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("p2 <= 193"), "{err}");
+    let too_steep_when_flat = StereoParams {
+        flat: Some(FlatPenalties {
+            step: 4,
+            p1: 50,
+            p2: MAX_P2 + 1,
+        }),
+        ..StereoParams::default()
+    };
+    let err = StereoMatcher::new(
+        64,
+        32,
+        Band { dmin: 2, dmax: 18 },
+        Roi::full(64, 32),
+        too_steep_when_flat,
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("flat p1/p2"), "{err}");
     let mut m = StereoMatcher::new(
         64,
         32,
