@@ -284,25 +284,18 @@ impl StereoMatcher {
                 dmax: band.dmax,
             });
         }
-        if params.p2 > MAX_P2 || params.p1 > params.p2 {
-            return Err(StereoError::BadParam {
-                name: "p1/p2",
-                message: format!(
-                    "need p1 <= p2 <= {MAX_P2}, got p1 = {}, p2 = {}",
-                    params.p1, params.p2
-                ),
-            });
-        }
-        if let Some(f) = params.flat {
-            if f.p2 > MAX_P2 || f.p1 > f.p2 {
+        let penalties = |name, p1: u16, p2: u16| {
+            if p2 > MAX_P2 || p1 > p2 {
                 return Err(StereoError::BadParam {
-                    name: "flat p1/p2",
-                    message: format!(
-                        "need p1 <= p2 <= {MAX_P2}, got p1 = {}, p2 = {}",
-                        f.p1, f.p2
-                    ),
+                    name,
+                    message: format!("need p1 <= p2 <= {MAX_P2}, got p1 = {p1}, p2 = {p2}"),
                 });
             }
+            Ok(())
+        };
+        penalties("p1/p2", params.p1, params.p2)?;
+        if let Some(f) = params.flat {
+            penalties("flat p1/p2", f.p1, f.p2)?;
         }
         if params.uniqueness_percent >= 100 {
             return Err(StereoError::BadParam {

@@ -184,20 +184,19 @@ fn bad_sizes_and_bands_are_named() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("[20, 20)"), "{err}");
+    let error_with = |params| {
+        let band = Band { dmin: 2, dmax: 18 };
+        match StereoMatcher::new(64, 32, band, Roi::full(64, 32), params) {
+            Err(err) => err.to_string(),
+            Ok(_) => panic!("accepted"),
+        }
+    };
     let too_steep = StereoParams {
         p2: MAX_P2 + 1,
         ..StereoParams::default()
     };
-    let err = StereoMatcher::new(
-        64,
-        32,
-        Band { dmin: 2, dmax: 18 },
-        Roi::full(64, 32),
-        too_steep,
-    )
-    .err()
-    .unwrap();
-    assert!(err.to_string().contains("p2 <= 193"), "{err}");
+    let err = error_with(too_steep);
+    assert!(err.contains("p1/p2: need p1 <= p2 <= 193"), "{err}");
     let too_steep_when_flat = StereoParams {
         flat: Some(FlatPenalties {
             step: 4,
@@ -206,16 +205,8 @@ fn bad_sizes_and_bands_are_named() {
         }),
         ..StereoParams::default()
     };
-    let err = StereoMatcher::new(
-        64,
-        32,
-        Band { dmin: 2, dmax: 18 },
-        Roi::full(64, 32),
-        too_steep_when_flat,
-    )
-    .err()
-    .unwrap();
-    assert!(err.to_string().contains("flat p1/p2"), "{err}");
+    let err = error_with(too_steep_when_flat);
+    assert!(err.contains("flat p1/p2: need p1 <= p2 <= 193"), "{err}");
     let mut m = StereoMatcher::new(
         64,
         32,
