@@ -11,6 +11,17 @@
 //! the true border. The largest extent is the face's measured size (a lower
 //! bound when one of its sides is hidden), and each axis shorter than the
 //! edge is completed to a full edge from its true border.
+//!
+//! An axis at least an edge long is whole, and its centre is the middle of
+//! its two borders. The extreme pixels are not those borders: a mask that
+//! spills a thin wedge over one side (a sliver of a side face carrying the
+//! top face's disparity) moves that extreme by up to a millimetre, and the
+//! middle of the extremes by half that. The mask's profile along the axis
+//! (its pixel count across the face, pixels without depth included, so that
+//! a face short of depth does not thin out) shows such a wedge as a thin
+//! tail beyond where the count falls to half its median. The length in
+//! excess of the edge is taken off the sides in proportion to their tails,
+//! evenly when neither has one (the rule before).
 
 use crate::vision::fuse::{DisparityView, FusedFace, PointMap, INVALID_DISPARITY};
 use crate::vision::instance::Mask;
@@ -22,6 +33,11 @@ const PROBE_STEP_PX: f32 = 2.0;
 const HIGHER_MM: f32 = 1.0;
 /// A pixel within this height of the face lies on it, mm.
 pub const ON_FACE_MM: f32 = 1.0;
+/// Bins of an axis's profile, [`PROFILE_BIN_PX`] pixels wide each,
+/// centred on the fused centre; pixels beyond fall into the end bins.
+const PROFILE_BINS: usize = 256;
+/// Width of a profile bin, px.
+const PROFILE_BIN_PX: f32 = 2.0;
 
 /// One axis of a face: the smallest and largest projection of its on-face
 /// pixels (mm from the fused centre) and the pixels there.
@@ -34,6 +50,106 @@ struct Axis {
     hi_px: [f32; 2],
     /// The surface beyond the low / high side is higher than the face.
     hidden: [bool; 2],
+    /// The low and high borders where the profile falls to half its
+    /// median, mm from the fused centre ([`Profile::core`]).
+    core: [f32; 2],
+}
+
+impl Axis {
+    /// Middle of an axis at least `edge_mm` long between `lo` and `hi` (the
+    /// outer edges of its extreme pixels). The excess over the edge is
+    /// spill and fringe, given up by the two sides in proportion to their
+    /// thin tails (beyond the profile's `core`, less one bin of `bin_mm`
+    /// for where a border falls inside its bin), evenly where neither side
+    /// has one.
+    fn whole_mid(&self, lo: f32, hi: f32, edge_mm: f32, bin_mm: f32) -> f32 {
+        let excess = hi - lo - edge_mm;
+        let tails = [
+            (self.core[0] - lo - bin_mm).max(0.0),
+            (hi - self.core[1] - bin_mm).max(0.0),
+        ];
+        let sum = tails[0] + tails[1];
+        let share = if sum > 0.0 {
+            (excess / sum).min(1.0)
+        } else {
+            0.0
+        };
+        (lo + share * tails[0] + hi - share * tails[1]) / 2.0
+    }
+}
+
+/// Pixel count along one axis of the mask pixels not known to be off the
+/// face (on it, or without depth), in bins of `width` mm centred on the
+/// fused centre.
+struct Profile {
+    width: f32,
+    counts: [u32; PROFILE_BINS],
+}
+
+impl Profile {
+    fn new(width: f32) -> Profile {
+        Profile {
+            width,
+            counts: [0; PROFILE_BINS],
+        }
+    }
+
+    fn bin(&self, t: f32) -> usize {
+        let half = (PROFILE_BINS / 2) as f32;
+        (t / self.width + half).floor().clamp(0.0, half * 2.0 - 1.0) as usize
+    }
+
+    fn add(&mut self, t: f32) {
+        let b = self.bin(t);
+        self.counts[b] += 1;
+    }
+
+    /// Low edge of bin `b`, mm.
+    fn start(&self, b: usize) -> f32 {
+        (b as f32 - (PROFILE_BINS / 2) as f32) * self.width
+    }
+
+    /// Centre of bin `b`, mm.
+    fn centre(&self, b: usize) -> f32 {
+        self.start(b) + self.width / 2.0
+    }
+
+    /// The borders between `lo` and `hi` (mm, the extreme projections)
+    /// where the count falls to half the median count between them,
+    /// interpolated linearly between bin centres, within `pad` beyond the
+    /// extremes; an end bin at least that full keeps its extreme, `pad`
+    /// beyond it.
+    fn core(&self, lo: f32, hi: f32, pad: f32) -> [f32; 2] {
+        let (first, last) = (self.bin(lo), self.bin(hi));
+        let span = &self.counts[first..=last];
+        let mut sorted = [0u32; PROFILE_BINS];
+        let sorted = &mut sorted[..span.len()];
+        sorted.copy_from_slice(span);
+        // At least one, so that a sparse profile keeps its extremes (the end
+        // bins hold the extreme pixels).
+        let half = (*sorted.select_nth_unstable(span.len() / 2).1).max(1) as f32 / 2.0;
+        let dense = |b: &usize| self.counts[*b] as f32 >= half;
+        // Where the count falls from bin `b` (dense) to bin `out` (not).
+        let crossing = |b: usize, out: usize| {
+            let (cb, co) = (self.counts[b] as f32, self.counts[out] as f32);
+            let t = (cb - half) / (cb - co);
+            self.centre(b) + t * (self.centre(out) - self.centre(b))
+        };
+        let lo_bin = (first..=last).find(dense).unwrap_or(first);
+        let hi_bin = (first..=last).rev().find(dense).unwrap_or(last);
+        [
+            if lo_bin == first {
+                lo - pad
+            } else {
+                crossing(lo_bin, lo_bin - 1).max(lo - pad)
+            },
+            if hi_bin == last {
+                hi + pad
+            } else {
+                crossing(hi_bin, hi_bin + 1).min(hi + pad)
+            },
+        ]
+    }
 }
 
 /// The visible part of a face along its two edge directions.
@@ -78,6 +194,7 @@ impl FaceExtent {
             [j[1][1] / det, -j[0][1] / det],
             [-j[1][0] / det, j[0][0] / det],
         ];
+        let px_mm = det.abs().sqrt();
         let (s, c) = angle_deg.to_radians().sin_cos();
         let mut axes = [[c, s], [-s, c]].map(|dir| Axis {
             dir,
@@ -86,24 +203,37 @@ impl FaceExtent {
             hi: f32::NEG_INFINITY,
             hi_px: [0.0; 2],
             hidden: [false; 2],
+            core: [0.0; 2],
         });
+        let mut profiles = [(); 2].map(|_| Profile::new(PROFILE_BIN_PX * px_mm));
         let z = face.z_mm;
-        // Only pixels that lie on the face count: a mask that spills onto a
-        // neighbour's face (two faces merged by the segmentation) would
-        // otherwise stretch the extent.
+        // Only pixels that lie on the face set the extent: a mask that
+        // spills onto a neighbour's face (two faces merged by the
+        // segmentation) would otherwise stretch it. Pixels without depth are
+        // no evidence for the extent either (they may lie on a side face),
+        // but they count in the profile, which must not thin out where the
+        // face itself lacks depth (low texture, a stereo occlusion).
         let on_face = |u: u32, v: u32| match disparity.get(u, v) {
             Some(q) if q != INVALID_DISPARITY => map
                 .point(u as f32, v as f32, q)
-                .is_some_and(|p| (p[2] - z).abs() <= ON_FACE_MM),
-            _ => false,
+                .map(|p| (p[2] - z).abs() <= ON_FACE_MM),
+            _ => None,
         };
-        for (u, v) in mask.pixels().filter(|&(u, v)| on_face(u, v)) {
+        for (u, v) in mask.pixels() {
+            let on = on_face(u, v);
+            if on == Some(false) {
+                continue;
+            }
             let (u, v) = (u as f32, v as f32);
             let (du, dv) = (u - u0, v - v0);
             let x = j[0][0] * du + j[0][1] * dv;
             let y = j[1][0] * du + j[1][1] * dv;
-            for a in &mut axes {
+            for (a, profile) in axes.iter_mut().zip(&mut profiles) {
                 let t = x * a.dir[0] + y * a.dir[1];
+                profile.add(t);
+                if on.is_none() {
+                    continue;
+                }
                 if t < a.lo {
                     (a.lo, a.lo_px) = (t, [u, v]);
                 }
@@ -115,12 +245,14 @@ impl FaceExtent {
         if !axes[0].lo.is_finite() {
             return None;
         }
+        for (a, profile) in axes.iter_mut().zip(&profiles) {
+            a.core = profile.core(a.lo, a.hi, px_mm / 2.0);
+        }
         // Is the surface beyond pixel `at`, `dir` (cell mm, unit) outwards,
         // higher than the face? Walk outwards up to `reach_mm`: the first
         // surface clearly above or below the face decides. Pixels without
         // depth (a stereo occlusion beside a cube is common on both kinds
         // of side) and pixels at the face's height are passed over.
-        let px_mm = det.abs().sqrt();
         let higher_beyond = |at: [f32; 2], dir: [f32; 2]| {
             let step = [
                 inv[0][0] * dir[0] + inv[0][1] * dir[1],
@@ -184,7 +316,7 @@ impl FaceExtent {
             let (lo, hi) = (a.lo - self.px_mm / 2.0, a.hi + self.px_mm / 2.0);
             let mid = (lo + hi) / 2.0;
             offset[k] = if hi - lo >= edge_mm {
-                mid
+                a.whole_mid(lo, hi, edge_mm, PROFILE_BIN_PX * self.px_mm)
             } else {
                 match a.hidden {
                     [true, false] => hi - edge_mm / 2.0,
@@ -199,5 +331,92 @@ impl FaceExtent {
             cx + offset[0] * a[0] + offset[1] * b[0],
             cy + offset[0] * a[1] + offset[1] * b[1],
         ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::fuse::tests::DownCamera;
+    use crate::vision::instance::BBox;
+
+    const W: usize = 1280;
+    const H: usize = 1024;
+    const Z_MM: f32 = 10.0;
+
+    /// A 43 px (10.5 mm) square face at 10 mm, pixels (579..=621,
+    /// 479..=521), centre (600, 500), plus the `extra` pixels at the face's
+    /// disparity; the stage around it. Pixels where `blind` holds have no
+    /// depth. Returns the centre `whole_centre` finds for a 10 mm edge and
+    /// the true centre, cell mm.
+    fn centre_of(
+        extra: impl Fn(u32, u32) -> bool,
+        blind: impl Fn(u32, u32) -> bool,
+    ) -> ([f32; 2], [f32; 2]) {
+        let cam = DownCamera::standard();
+        let d = cam.disp16(Z_MM).round() as u16;
+        let square = |u: u32, v: u32| (579..=621).contains(&u) && (479..=521).contains(&v);
+        let inside = |u: u32, v: u32| square(u, v) || extra(u, v);
+        let bbox = BBox {
+            x0: 560,
+            y0: 460,
+            x1: 640,
+            y1: 540,
+        };
+        let mask = Mask::from_fn(bbox, inside);
+        let mut disp = vec![cam.disp16(0.0).round() as u16; W * H];
+        for (u, v) in mask.pixels() {
+            disp[v as usize * W + u as usize] = match blind(u, v) {
+                true => INVALID_DISPARITY,
+                false => d,
+            };
+        }
+        let [cu, cv] = mask.centroid().unwrap();
+        let centre = cam.point(cu, cv, d).unwrap();
+        let face = FusedFace {
+            z_mm: Z_MM,
+            centre_mm: [centre[0], centre[1]],
+            centre_px: [cu, cv],
+            centre_disp16: d,
+            tilt_deg: 0.0,
+            valid_pixels: mask.area(),
+            mask_pixels: mask.area(),
+            confidence: 1.0,
+        };
+        let disparity = DisparityView::new(W, H, &disp).unwrap();
+        let extent = FaceExtent::measure(&face, 0.0, 10.0, &mask, &disparity, &cam).unwrap();
+        let truth = cam.point(600.0, 500.0, d).unwrap();
+        (extent.whole_centre(10.0), [truth[0], truth[1]])
+    }
+
+    fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    }
+
+    #[test]
+    fn a_whole_square_is_centred() {
+        let (got, want) = centre_of(|_, _| false, |_, _| false);
+        assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
+    }
+
+    /// The mask spills a wedge 8 rows deep (2 mm) below the face, at the
+    /// face's height: the middle of the extreme pixels is 1 mm off; what
+    /// stays of the tail (a bin's allowance and the bin it ends in) keeps
+    /// 0.4 mm of that, within the 0.5 mm target.
+    #[test]
+    fn a_thin_wedge_beyond_a_side_does_not_move_the_centre() {
+        let wedge =
+            |u: u32, v: u32| (522..530).contains(&v) && (590..606 - 2 * (v - 522)).contains(&u);
+        let (got, want) = centre_of(wedge, |_, _| false);
+        assert!(distance(got, want) < 0.5, "{got:?} for {want:?}");
+    }
+
+    /// A quarter of the face has no depth: its profile does not thin out
+    /// there, so the centre stays.
+    #[test]
+    fn a_face_short_of_depth_near_a_side_keeps_its_centre() {
+        let blind = |u: u32, v: u32| u < 600 && v > 505;
+        let (got, want) = centre_of(|_, _| false, blind);
+        assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
     }
 }
