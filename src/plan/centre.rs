@@ -7,10 +7,12 @@
 //! pixels that lie on the face (within [`ON_FACE_MM`] of its height) are
 //! projected onto the face's two axes in the cell frame. Along each axis a
 //! side is hidden when the surface just beyond it is higher than the face
-//! (the occluder); a side beyond which the surface is lower, or unknown, is
-//! the true border. The largest extent is the face's measured size (a lower
-//! bound when one of its sides is hidden), and each axis shorter than the
-//! edge is completed to a full edge from its true border.
+//! (the occluder) along more of its length than beyond the other side,
+//! probed from the outermost pixel of every lane across the axis; a side
+//! beyond which the surface is lower, or unknown, is the true border. The
+//! largest extent is the face's measured size (a lower bound when one of
+//! its sides is hidden), and each axis shorter than the edge is completed
+//! to a full edge from its true border.
 //!
 //! An axis at least an edge long is whole, and its centre is the middle of
 //! its two borders. The extreme pixels are not those borders: a mask that
@@ -38,17 +40,22 @@ pub const ON_FACE_MM: f32 = 1.0;
 const PROFILE_BINS: usize = 256;
 /// Width of a profile bin, px.
 const PROFILE_BIN_PX: f32 = 2.0;
+/// Lanes across an axis, [`LANE_MM`] wide each, centred on the fused
+/// centre (pixels beyond fall into the end lanes): each side of the axis is
+/// probed from every lane's outermost on-face pixel.
+const LANES: usize = 32;
+/// Width of a lane, mm.
+const LANE_MM: f32 = 0.5;
 
 /// One axis of a face: the smallest and largest projection of its on-face
-/// pixels (mm from the fused centre) and the pixels there.
+/// pixels (mm from the fused centre).
 #[derive(Debug, Clone, Copy)]
 struct Axis {
     dir: [f32; 2],
     lo: f32,
-    lo_px: [f32; 2],
     hi: f32,
-    hi_px: [f32; 2],
-    /// The surface beyond the low / high side is higher than the face.
+    /// The surface beyond the low / high side is higher than the face
+    /// (along more lanes than beyond the other side).
     hidden: [bool; 2],
     /// The low and high borders where the profile falls to half its
     /// median, mm from the fused centre ([`Profile::core`]).
@@ -199,13 +206,21 @@ impl FaceExtent {
         let mut axes = [[c, s], [-s, c]].map(|dir| Axis {
             dir,
             lo: f32::INFINITY,
-            lo_px: [0.0; 2],
             hi: f32::NEG_INFINITY,
-            hi_px: [0.0; 2],
             hidden: [false; 2],
             core: [0.0; 2],
         });
         let mut profiles = [(); 2].map(|_| Profile::new(PROFILE_BIN_PX * px_mm));
+        // Per axis and lane, the lowest and highest projection of an on-face
+        // pixel and that pixel.
+        let mut lanes = [[[
+            (f32::INFINITY, [0.0f32; 2]),
+            (f32::NEG_INFINITY, [0.0f32; 2]),
+        ]; LANES]; 2];
+        let lane_of = |t: f32| {
+            let half = (LANES / 2) as f32;
+            (t / LANE_MM + half).floor().clamp(0.0, half * 2.0 - 1.0) as usize
+        };
         let z = face.z_mm;
         // Only pixels that lie on the face set the extent: a mask that
         // spills onto a neighbour's face (two faces merged by the
@@ -228,17 +243,21 @@ impl FaceExtent {
             let (du, dv) = (u - u0, v - v0);
             let x = j[0][0] * du + j[0][1] * dv;
             let y = j[1][0] * du + j[1][1] * dv;
-            for (a, profile) in axes.iter_mut().zip(&mut profiles) {
-                let t = x * a.dir[0] + y * a.dir[1];
+            let ts = axes.map(|a| x * a.dir[0] + y * a.dir[1]);
+            for (k, (a, profile)) in axes.iter_mut().zip(&mut profiles).enumerate() {
+                let t = ts[k];
                 profile.add(t);
                 if on.is_none() {
                     continue;
                 }
-                if t < a.lo {
-                    (a.lo, a.lo_px) = (t, [u, v]);
+                a.lo = a.lo.min(t);
+                a.hi = a.hi.max(t);
+                let lane = &mut lanes[k][lane_of(ts[1 - k])];
+                if t < lane[0].0 {
+                    lane[0] = (t, [u, v]);
                 }
-                if t > a.hi {
-                    (a.hi, a.hi_px) = (t, [u, v]);
+                if t > lane[1].0 {
+                    lane[1] = (t, [u, v]);
                 }
             }
         }
@@ -279,11 +298,25 @@ impl FaceExtent {
             }
             false
         };
-        for a in &mut axes {
-            a.hidden = [
-                higher_beyond(a.lo_px, [-a.dir[0], -a.dir[1]]),
-                higher_beyond(a.hi_px, a.dir),
-            ];
+        // An occluder over part of a side leaves that side's outline along
+        // its own edge, which need not be parallel to the face's: a single
+        // walk from the extreme pixel can pass beside it (through its stereo
+        // shadow, without depth) to the stage. So every lane's outermost
+        // pixel is probed, and the side with more lanes against a higher
+        // surface is the hidden one; a tie hides neither (a neighbour
+        // standing higher beyond a true border is met by a few lanes, an
+        // occluder by many).
+        for (a, lanes) in axes.iter_mut().zip(&lanes) {
+            let out = [[-a.dir[0], -a.dir[1]], a.dir];
+            let higher = [0, 1].map(|side| {
+                lanes
+                    .iter()
+                    .filter(|lane| {
+                        lane[side].0.is_finite() && higher_beyond(lane[side].1, out[side])
+                    })
+                    .count()
+            });
+            a.hidden = [higher[0] > higher[1], higher[1] > higher[0]];
         }
         Some(FaceExtent {
             axes,
@@ -345,18 +378,20 @@ mod tests {
     const Z_MM: f32 = 10.0;
 
     /// A 43 px (10.5 mm) square face at 10 mm, pixels (579..=621,
-    /// 479..=521), centre (600, 500), plus the `extra` pixels at the face's
-    /// disparity; the stage around it. Pixels where `blind` holds have no
-    /// depth. Returns the centre `whole_centre` finds for a 10 mm edge and
-    /// the true centre, cell mm.
+    /// 479..=521), centre (600, 500); the mask is the square's pixels where
+    /// `occluder` does not hold, plus the `extra` pixels, all at the face's
+    /// disparity except where `blind` holds (no depth). `occluder` pixels
+    /// are a surface at 20 mm, the rest the stage. Returns the centre
+    /// `whole_centre` finds for a 10 mm edge and the true centre, cell mm.
     fn centre_of(
         extra: impl Fn(u32, u32) -> bool,
         blind: impl Fn(u32, u32) -> bool,
+        occluder: impl Fn(u32, u32) -> bool,
     ) -> ([f32; 2], [f32; 2]) {
         let cam = DownCamera::standard();
         let d = cam.disp16(Z_MM).round() as u16;
         let square = |u: u32, v: u32| (579..=621).contains(&u) && (479..=521).contains(&v);
-        let inside = |u: u32, v: u32| square(u, v) || extra(u, v);
+        let inside = |u: u32, v: u32| (square(u, v) && !occluder(u, v)) || extra(u, v);
         let bbox = BBox {
             x0: 560,
             y0: 460,
@@ -365,6 +400,13 @@ mod tests {
         };
         let mask = Mask::from_fn(bbox, inside);
         let mut disp = vec![cam.disp16(0.0).round() as u16; W * H];
+        for v in 440..580 {
+            for u in 540..680 {
+                if occluder(u, v) {
+                    disp[v as usize * W + u as usize] = cam.disp16(2.0 * Z_MM).round() as u16;
+                }
+            }
+        }
         for (u, v) in mask.pixels() {
             disp[v as usize * W + u as usize] = match blind(u, v) {
                 true => INVALID_DISPARITY,
@@ -395,7 +437,7 @@ mod tests {
 
     #[test]
     fn a_whole_square_is_centred() {
-        let (got, want) = centre_of(|_, _| false, |_, _| false);
+        let (got, want) = centre_of(|_, _| false, |_, _| false, |_, _| false);
         assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
     }
 
@@ -407,7 +449,7 @@ mod tests {
     fn a_thin_wedge_beyond_a_side_does_not_move_the_centre() {
         let wedge =
             |u: u32, v: u32| (522..530).contains(&v) && (590..606 - 2 * (v - 522)).contains(&u);
-        let (got, want) = centre_of(wedge, |_, _| false);
+        let (got, want) = centre_of(wedge, |_, _| false, |_, _| false);
         assert!(distance(got, want) < 0.5, "{got:?} for {want:?}");
     }
 
@@ -416,7 +458,23 @@ mod tests {
     #[test]
     fn a_face_short_of_depth_near_a_side_keeps_its_centre() {
         let blind = |u: u32, v: u32| u < 600 && v > 505;
-        let (got, want) = centre_of(|_, _| false, blind);
+        let (got, want) = centre_of(|_, _| false, blind, |_, _| false);
         assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
+    }
+
+    /// A cube at 20 mm covers the face's lower part up to a slanted edge
+    /// (row 508 at column 582, rising to the right), and not its leftmost
+    /// three columns, which have no depth below row 508 (its stereo shadow).
+    /// The face's lowest on-face pixels are in those columns, and the walk
+    /// down from them meets only the stage: one walk from the extreme pixel
+    /// would call that side a true border and centre the visible part,
+    /// 1.6 mm off. Most lanes meet the cube, so the face is completed from
+    /// its upper border.
+    #[test]
+    fn an_occluder_beside_the_extreme_pixel_still_hides_its_side() {
+        let occluder = |u: u32, v: u32| u >= 582 && v as f32 > 508.0 - 0.3 * (u as f32 - 582.0);
+        let blind = |u: u32, v: u32| u < 582 && v > 508;
+        let (got, want) = centre_of(|_, _| false, blind, occluder);
+        assert!(distance(got, want) < 0.5, "{got:?} for {want:?}");
     }
 }
