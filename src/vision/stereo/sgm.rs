@@ -594,6 +594,10 @@ impl Penalties {
     /// `row`, whose predecessor on the path lies in `prev_row` at column
     /// `x + dx` (clamped into the image).
     fn row(&self, g: &Geometry, row: &[u8], prev_row: &[u8], dx: isize, out: &mut [u32]) {
+        if self.flat_below == 0 {
+            out.fill(self.edge);
+            return;
+        }
         let (x0, x1) = (g.roi.x0, g.roi.x1);
         let at = |x: usize| (x as isize + dx).clamp(0, g.width as isize - 1) as usize;
         // The columns whose predecessor is clamped by themselves, so that
