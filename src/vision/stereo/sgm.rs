@@ -409,7 +409,7 @@ unsafe fn one_pass<L: Lanes>(
     debug_assert_eq!(dp, g.padded());
     let (rw, w) = (g.roi_width(), g.width);
     let pen = Penalties::new(params);
-    let image_row = |y: usize| &image[y * w..(y + 1) * w];
+    let image_row = |y| image_row(g, image, y);
     let out_rows = out.len() / w;
     let slot = dp + GUARD;
     let dir_slots = rw + 2;
@@ -424,25 +424,33 @@ unsafe fn one_pass<L: Lanes>(
         // Across row r (cost and sum slot r % 2), back over row r - 1.
         let across = r < rows;
         let back = r > 0 && decides(r - 1);
-        // Image rows of this row, the one above it (itself at the top,
-        // where the paths start anyway) and the row swept back over.
-        let y = (y_start + r).min(g.height - 1);
-        let (row, up) = (image_row(y), image_row(y.saturating_sub(1)));
-        let row_back = image_row((y_start + r).saturating_sub(1));
         let along = across && decides(r);
         if across {
             // SAFETY: the CPU supports L (the caller's contract).
             unsafe { cost_row::<L>(g, ws, r, r % 2, dp) };
         }
         // Per pixel of this row: above, above-left, left; of the row swept
-        // back over: right.
+        // back over: right. Only for the sweeps that run.
+        let (y, up) = (y_start + r, (y_start + r).saturating_sub(1));
         let (pen_above, rest) = ws.penalties.split_at_mut(rw);
         let (pen_above_left, rest) = rest.split_at_mut(rw);
         let (pen_left, pen_right) = rest.split_at_mut(rw);
-        pen.row(g, row, up, ONE_PASS_DIRS[0], pen_above);
-        pen.row(g, row, up, ONE_PASS_DIRS[1], pen_above_left);
-        pen.row(g, row, row, -1, pen_left);
-        pen.row(g, row_back, row_back, 1, pen_right);
+        if across {
+            pen.row(g, image_row(y), image_row(up), ONE_PASS_DIRS[0], pen_above);
+            pen.row(
+                g,
+                image_row(y),
+                image_row(up),
+                ONE_PASS_DIRS[1],
+                pen_above_left,
+            );
+        }
+        if along {
+            pen.row(g, image_row(y), image_row(y), -1, pen_left);
+        }
+        if back {
+            pen.row(g, image_row(up), image_row(up), 1, pen_right);
+        }
         let plane = rw * dp;
         let (cost_a, cost_b) = (
             ws.cost[(r % 2) * plane..].as_ptr(),
@@ -631,6 +639,13 @@ impl Penalties {
     }
 }
 
+/// Image row `y`, clamped into the image: a path that starts at the
+/// image's edge has no predecessor, and its penalties are not used.
+fn image_row<'a>(g: &Geometry, image: &'a [u8], y: usize) -> &'a [u8] {
+    let y = y.min(g.height - 1);
+    &image[y * g.width..(y + 1) * g.width]
+}
+
 /// Column offsets of the vertical paths of [`one_pass`]: from the pixel
 /// above, and from the one above-left.
 const ONE_PASS_DIRS: [isize; 2] = [0, -1];
@@ -654,11 +669,7 @@ unsafe fn two_pass<L: Lanes>(
 ) {
     let (dp, rw) = (g.padded(), g.roi_width());
     let pen = Penalties::new(params);
-    // Image row y (clamped: a path starting at an edge ignores its penalties).
-    let image_row = |y: usize| {
-        let y = y.min(g.height - 1);
-        &image[y * g.width..(y + 1) * g.width]
-    };
+    let image_row = |y| image_row(g, image, y);
     let dirs = vertical_dirs(params.paths);
     let plane = rw * dp;
     let row_bytes = dirs.len() * plane;
