@@ -147,6 +147,7 @@ impl PerceptionSettings {
                 fuse: FuseParams {
                     bin_width_mm: config.fusion.bin_width_mm as f32,
                     min_valid_pixels: config.fusion.min_valid_pixels as usize,
+                    min_confidence: config.fusion.min_confidence as f32,
                     ..FuseParams::default()
                 },
                 tool,

@@ -16,7 +16,7 @@ use twin::world::World;
 
 use crate::config::Config;
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
-use crate::plan::select::Choice;
+use crate::plan::select::{self, Choice};
 use crate::plan::{overlay, table, Plan, Planner};
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
@@ -197,6 +197,9 @@ pub struct Found {
     pub centre_mm: [f32; 3],
     pub layer: u32,
     pub angle_deg: Option<f32>,
+    /// The plan trusts the row's angle and centre ([`select::doubt`]);
+    /// false for the stereo-alone baseline.
+    pub centre_measured: bool,
 }
 
 /// One detection matched to a truth face.
@@ -207,6 +210,7 @@ pub struct Match {
     pub centre_mm: [f32; 3],
     pub layer: u32,
     pub angle_deg: Option<f32>,
+    pub centre_measured: bool,
 }
 
 impl Match {
@@ -269,6 +273,7 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
                 centre_mm: f.centre_mm,
                 layer: f.layer,
                 angle_deg: f.angle_deg,
+                centre_measured: f.centre_measured,
             });
         }
     }
@@ -292,6 +297,7 @@ fn plan_faces(plan: &Plan) -> Vec<Found> {
                 centre_mm: [f.centre_mm[0], f.centre_mm[1], f.z_mm],
                 layer: r.layer?,
                 angle_deg: r.angle_deg,
+                centre_measured: r.visible.is_some() && select::doubt(r).is_none(),
             })
         })
         .collect()
@@ -377,6 +383,7 @@ fn stereo_faces(
             centre_mm: [x as f32, y as f32, z],
             layer: layer_of(z, edge_mm),
             angle_deg: None,
+            centre_measured: false,
         });
     }
     faces
@@ -569,6 +576,10 @@ pub struct Summary {
     /// Angle error (mod 90) of every matched face with an angle, degrees.
     pub angle: Vec<f32>,
     pub angle_visible: Vec<f32>,
+    /// xy and angle error of the matched faces whose centre the plan
+    /// measured on the whole face (the rest are never picked).
+    pub xy_measured: Vec<f32>,
+    pub angle_measured: Vec<f32>,
     /// Plans that chose a pick.
     pub picks: usize,
     /// Chosen picks that matched no visible cube.
@@ -627,10 +638,16 @@ impl Summary {
             if full {
                 self.xy_visible.push(m.xy_error_mm());
             }
+            if m.centre_measured {
+                self.xy_measured.push(m.xy_error_mm());
+            }
             if let Some(a) = m.angle_error_deg() {
                 self.angle.push(a);
                 if full {
                     self.angle_visible.push(a);
+                }
+                if m.centre_measured {
+                    self.angle_measured.push(a);
                 }
             }
         }
@@ -716,6 +733,11 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
     for (what, xy, angle) in [
         ("all matched", &chain.xy, &chain.angle),
         (visible.as_str(), &chain.xy_visible, &chain.angle_visible),
+        (
+            "measured (whole face, angle from 2+ edges)",
+            &chain.xy_measured,
+            &chain.angle_measured,
+        ),
         ("chosen picks", &chain.xy_pick, &chain.angle_pick),
     ] {
         let (x, a) = (Spread::of(xy), Spread::of(angle));

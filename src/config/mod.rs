@@ -426,6 +426,9 @@ pub struct Fusion {
     pub bin_width_mm: f64,
     /// An instance with fewer valid depths is not located.
     pub min_valid_pixels: u32,
+    /// Nor one with a smaller share of its valid depths within half a bin
+    /// of its depth: its depths are spread over several heights.
+    pub min_confidence: f64,
 }
 
 impl Default for Fusion {
@@ -433,6 +436,7 @@ impl Default for Fusion {
         Fusion {
             bin_width_mm: 0.5,
             min_valid_pixels: 30,
+            min_confidence: 0.3,
         }
     }
 }

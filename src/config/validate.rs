@@ -240,6 +240,7 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
         1,
         1_000_000,
     )?;
+    range("fusion.min_confidence", c.fusion.min_confidence, 0.0, 1.0)?;
 
     if let Some(tty) = &c.console.tty {
         not_empty("console.tty", tty)?;

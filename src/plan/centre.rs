@@ -46,6 +46,37 @@ const PROFILE_BIN_PX: f32 = 2.0;
 const LANES: usize = 32;
 /// Width of a lane, mm.
 const LANE_MM: f32 = 0.5;
+/// A visible length this much short of the edge shows a face partly
+/// hidden, mm: its centre is a completion (whole faces measure within
+/// about 0.4 mm below their edge).
+const SHORT_MM: f32 = 1.0;
+/// A visible length past the edge by more than this share of it is a
+/// mask that reaches beyond the face: merged with a neighbour, or spilled
+/// over a side.
+const LONG_SHARE: f32 = 0.3;
+/// A mask this much larger than the face (area over edge squared) holds
+/// more than the face: a neighbour's visible part merged into it, or a wide
+/// spill. Whole faces measure 0.98 at the median, 1.33-1.38 at the 99th
+/// percentile.
+const MAX_AREA_RATIO: f32 = 1.4;
+/// Both lengths past the edge by more than this share of it: a square
+/// measured along the wrong axes (at 45 degrees both span 1.41 edges).
+const SQUARE_SHARE: f32 = 0.2;
+
+/// Whether what is `visible` of a face shows the whole face of edge
+/// `edge_mm` at its angle, and only that face, so that its centre is
+/// measured, not completed from a part or taken from a mask that is not
+/// one face. The completion is good enough for an obstacle's place, not
+/// for the tool: on partly hidden faces it is off by 1-4 mm wherever the
+/// hidden side or the true border is misjudged.
+pub fn shows_whole_face(visible: &Visible, edge_mm: f32) -> bool {
+    let [a, b] = visible.lengths_mm;
+    let (short, long) = (a.min(b), a.max(b));
+    short >= edge_mm - SHORT_MM
+        && long <= edge_mm * (1.0 + LONG_SHARE)
+        && short <= edge_mm * (1.0 + SQUARE_SHARE)
+        && visible.mask_mm2 <= MAX_AREA_RATIO * edge_mm * edge_mm
+}
 
 /// One axis of a face: the smallest and largest projection of its on-face
 /// pixels (mm from the fused centre).
@@ -166,6 +197,16 @@ pub struct FaceExtent {
     /// Cell millimetres per pixel at the face.
     px_mm: f32,
     centre_mm: [f32; 2],
+    /// The whole mask's area, mm^2.
+    mask_mm2: f32,
+}
+
+/// What of a face is in view: its visible lengths along its two edges
+/// (the first at its angle) and its mask's area.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Visible {
+    pub lengths_mm: [f32; 2],
+    pub mask_mm2: f32,
 }
 
 impl FaceExtent {
@@ -322,6 +363,7 @@ impl FaceExtent {
             axes,
             px_mm,
             centre_mm: face.centre_mm,
+            mask_mm2: mask.area() as f32 * px_mm * px_mm,
         })
     }
 
@@ -329,6 +371,14 @@ impl FaceExtent {
     /// pixel centres on either side.
     fn length(&self, k: usize) -> f32 {
         self.axes[k].hi - self.axes[k].lo + self.px_mm
+    }
+
+    /// What of the face is in view.
+    pub fn visible(&self) -> Visible {
+        Visible {
+            lengths_mm: [self.length(0), self.length(1)],
+            mask_mm2: self.mask_mm2,
+        }
     }
 
     /// The face's measured size: its longer visible extent, a lower bound
@@ -445,6 +495,31 @@ mod tests {
     /// face's height: the middle of the extreme pixels is 1 mm off; what
     /// stays of the tail (a bin's allowance and the bin it ends in) keeps
     /// 0.4 mm of that, within the 0.5 mm target.
+    /// The shape checks on what is visible of a 5 mm face.
+    #[test]
+    fn only_one_whole_face_in_view_has_a_measured_centre() {
+        let whole = |lengths_mm: [f32; 2], mask_mm2: f32| {
+            shows_whole_face(
+                &Visible {
+                    lengths_mm,
+                    mask_mm2,
+                },
+                5.0,
+            )
+        };
+        // As whole faces measure: a little large, a little spill.
+        assert!(whole([5.3, 5.3], 27.0));
+        assert!(whole([4.6, 6.2], 30.0));
+        // Partly hidden: one side 1.2 mm short.
+        assert!(!whole([3.8, 5.3], 20.0));
+        // A mask past the face on one side.
+        assert!(!whole([5.3, 6.8], 34.0));
+        // Both sides long: measured along the wrong axes.
+        assert!(!whole([6.2, 6.3], 30.0));
+        // Sides of a face, area of more than a face (a neighbour merged).
+        assert!(!whole([5.9, 5.9], 40.0));
+    }
+
     #[test]
     fn a_thin_wedge_beyond_a_side_does_not_move_the_centre() {
         let wedge =

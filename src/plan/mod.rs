@@ -90,6 +90,8 @@ pub struct Row {
     pub depth: FaceDepth,
     /// Estimated layer (EL), when the face has a depth.
     pub layer: Option<u32>,
+    /// What of the face is in view, when its depth and angle are known.
+    pub visible: Option<centre::Visible>,
     /// Face angle in the image (estimator output).
     pub image_angle: Result<EdgeAngle, AngleFailure>,
     /// Face angle in the cell frame, [0, 90) degrees, when both the depth
@@ -224,6 +226,7 @@ impl Planner {
                 edge_mm,
                 depth,
                 layer: face.map(|f| layer_of(f.z_mm, edge_mm)),
+                visible: extent.map(|e| e.visible()),
                 image_angle,
                 angle_deg,
                 contacts: None,

@@ -1,7 +1,7 @@
 //! Pick selection (method.md A.8): which workpiece to take now, or why
 //! none can be taken. Never a blind pick: a workpiece is only a candidate
-//! when its depth, its tilt, its angle (for the gripper) and its contacts
-//! are all known and fine.
+//! when its depth, its tilt, its angle (for the gripper), its centre (the
+//! whole face is in view) and its contacts are all known and fine.
 //!
 //! Order among the candidates:
 //! 1. highest layer first (the reference takes the top layer);
@@ -17,8 +17,10 @@
 
 use std::fmt;
 
+use super::centre::shows_whole_face;
 use super::contacts::{turns, Contacts, Turn};
 use super::{Row, Tool};
+use crate::vision::angle::{EdgeAngle, MIN_LINES};
 use crate::vision::fuse::DepthFlag;
 
 /// Why a workpiece cannot be taken now.
@@ -28,6 +30,12 @@ pub enum Why {
     NoDepth(DepthFlag),
     /// The gripper needs the face angle and none was found.
     NoAngle,
+    /// The angle rests on fewer than [`MIN_LINES`] of the face's sides.
+    WeakAngle { lines: u8 },
+    /// The visible part does not show one whole face at its angle (partly
+    /// hidden, or a mask past the face): its centre is not measured
+    /// ([`super::centre::shows_whole_face`]).
+    CentreUncertain { visible_mm: [f32; 2], edge_mm: f32 },
     /// The face is tilted past the tool's limit.
     Tilted { tilt_deg: f32, limit_deg: f32 },
     /// Every way of taking it touches another workpiece.
@@ -50,10 +58,30 @@ impl fmt::Display for Why {
                 "too little depth: {valid_pixels} of {mask_pixels} px valid, {required} needed"
             ),
             Why::NoDepth(DepthFlag::NoPlane { .. }) => f.write_str("too little depth: no plane"),
+            Why::NoDepth(DepthFlag::Spread {
+                confidence,
+                required,
+            }) => write!(
+                f,
+                "depth spread: {:.0} % of the depths at the face's height, {:.0} % needed",
+                confidence * 100.0,
+                required * 100.0
+            ),
             Why::NoDepth(DepthFlag::CentreUnmapped) => {
                 f.write_str("too little depth: centre unmapped")
             }
             Why::NoAngle => f.write_str("no angle"),
+            Why::WeakAngle { lines } => write!(
+                f,
+                "weak angle: {lines} face edge(s) agree, {MIN_LINES} needed"
+            ),
+            Why::CentreUncertain {
+                visible_mm: [a, b],
+                edge_mm,
+            } => write!(
+                f,
+                "centre uncertain: {a:.1} x {b:.1} mm visible of a {edge_mm} mm face"
+            ),
             Why::Tilted {
                 tilt_deg,
                 limit_deg,
@@ -108,6 +136,8 @@ pub enum NoPick {
         tilted: usize,
         no_depth: usize,
         no_angle: usize,
+        weak_angle: usize,
+        centre_uncertain: usize,
         tool_does_not_fit: usize,
         skipped: usize,
     },
@@ -122,6 +152,8 @@ impl fmt::Display for NoPick {
                 tilted,
                 no_depth,
                 no_angle,
+                weak_angle,
+                centre_uncertain,
                 tool_does_not_fit,
                 skipped,
             } => {
@@ -130,6 +162,8 @@ impl fmt::Display for NoPick {
                     (*tilted, "tilted past the tool's limit"),
                     (*no_depth, "too little depth"),
                     (*no_angle, "no angle"),
+                    (*weak_angle, "a weak angle"),
+                    (*centre_uncertain, "partly hidden or not one face"),
                     (*tool_does_not_fit, "too big or small for the gripper"),
                     (*skipped, "given up after failed grasps"),
                 ];
@@ -191,13 +225,37 @@ pub fn status(row: &Row, tool: &Tool) -> Status {
             limit_deg,
         });
     }
+    // Blocked first: a partly hidden face is most often under its occluder.
     match &row.contacts {
         None => Status::Unpickable(Why::NoAngle),
         Some(c) if c.free_ways() == 0 => Status::Unpickable(Why::Blocked),
-        Some(c) => Status::Pickable {
-            free_ways: c.free_ways(),
+        Some(c) => match doubt(row) {
+            Some(why) => Status::Unpickable(why),
+            None => Status::Pickable {
+                free_ways: c.free_ways(),
+            },
         },
     }
+}
+
+/// Why the plan doubts a row's angle or centre, if it does: the angle
+/// rests on too few face edges, or the visible part is not one whole face
+/// ([`shows_whole_face`]). The tool needs both; a doubted row is still an
+/// obstacle at its estimated place.
+pub fn doubt(row: &Row) -> Option<Why> {
+    if let Ok(EdgeAngle {
+        lines: Some(lines), ..
+    }) = row.image_angle
+    {
+        if lines < MIN_LINES {
+            return Some(Why::WeakAngle { lines });
+        }
+    }
+    let visible = row.visible?;
+    (!shows_whole_face(&visible, row.edge_mm)).then_some(Why::CentreUncertain {
+        visible_mm: visible.lengths_mm,
+        edge_mm: row.edge_mm,
+    })
 }
 
 /// Choose among the rows (statuses already set); see the module docs for
@@ -239,6 +297,8 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
             tilted: count(|w| matches!(w, Why::Tilted { .. })),
             no_depth: count(|w| matches!(w, Why::NoDepth(_))),
             no_angle: count(|w| matches!(w, Why::NoAngle)),
+            weak_angle: count(|w| matches!(w, Why::WeakAngle { .. })),
+            centre_uncertain: count(|w| matches!(w, Why::CentreUncertain { .. })),
             tool_does_not_fit: count(|w| matches!(w, Why::ToolDoesNotFit)),
             skipped: count(|w| matches!(w, Why::Skipped)),
         });
@@ -265,8 +325,9 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plan::centre::Visible;
     use crate::plan::contacts::{GripperParams, SuctionParams, Touched};
-    use crate::vision::angle::{AngleFailure, EdgeAngle};
+    use crate::vision::angle::AngleFailure;
     use crate::vision::fuse::{FaceDepth, FusedFace};
     use crate::vision::instance::CubeClass;
 
@@ -295,9 +356,14 @@ mod tests {
             edge_mm: 10.0,
             depth: FaceDepth::Fused(face),
             layer: Some(layer),
+            visible: Some(Visible {
+                lengths_mm: [10.0, 10.0],
+                mask_mm2: 100.0,
+            }),
             image_angle: Ok(EdgeAngle {
                 deg: 30.0,
                 edge: [[0.0; 2], [1.0, 0.0]],
+                lines: Some(4),
             }),
             angle_deg: Some(30.0),
             contacts: Some(Contacts::Gripper {
@@ -386,7 +452,26 @@ mod tests {
             mask_pixels: 400,
             required: 30,
         });
-        let rows = vec![row(0, 2, 1.0, 0.0, "1|1"), tilted, no_angle, no_depth];
+        // The top layer's free pieces, each doubted: one angle read from a
+        // single face edge, one face partly hidden.
+        let mut weak = row(4, 3, 1.0, 0.0, "|");
+        weak.image_angle = Ok(EdgeAngle {
+            lines: Some(1),
+            ..weak.image_angle.unwrap()
+        });
+        let mut hidden = row(5, 3, 1.0, 0.0, "|");
+        hidden.visible = Some(Visible {
+            lengths_mm: [10.2, 6.1],
+            mask_mm2: 62.0,
+        });
+        let rows = vec![
+            row(0, 2, 1.0, 0.0, "1|1"),
+            tilted,
+            no_angle,
+            no_depth,
+            weak,
+            hidden,
+        ];
         let (rows, c) = decide(rows, &g);
         assert_eq!(
             c,
@@ -395,6 +480,8 @@ mod tests {
                 tilted: 1,
                 no_depth: 1,
                 no_angle: 1,
+                weak_angle: 1,
+                centre_uncertain: 1,
                 tool_does_not_fit: 0,
                 skipped: 0,
             })
@@ -402,8 +489,17 @@ mod tests {
         let Choice::None(why) = c else { panic!() };
         assert_eq!(
             why.to_string(),
-            "nothing can be picked safely: 1 of 4 blocked, 1 of 4 tilted past the tool's limit, \
-             1 of 4 too little depth, 1 of 4 no angle"
+            "nothing can be picked safely: 1 of 6 blocked, 1 of 6 tilted past the tool's limit, \
+             1 of 6 too little depth, 1 of 6 no angle, 1 of 6 a weak angle, \
+             1 of 6 partly hidden or not one face"
+        );
+        assert_eq!(
+            rows[4].status.to_string(),
+            "weak angle: 1 face edge(s) agree, 2 needed"
+        );
+        assert_eq!(
+            rows[5].status.to_string(),
+            "centre uncertain: 10.2 x 6.1 mm visible of a 10 mm face"
         );
         assert_eq!(
             rows[3].status.to_string(),

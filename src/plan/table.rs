@@ -76,6 +76,11 @@ pub struct JsonRow {
     pub tilt_deg: Option<f32>,
     pub confidence: Option<f32>,
     pub valid_pixels: Option<usize>,
+    /// Visible length along the face's two edges, mm.
+    pub visible_mm: Option<[f32; 2]>,
+    /// The image angle: how many face edges' lines agree with it (edge
+    /// histogram only).
+    pub edge_lines: Option<u8>,
     pub contacts: Option<String>,
     /// `pickable` or the reason it is not.
     pub status: String,
@@ -109,6 +114,8 @@ impl JsonRow {
             tilt_deg: face.map(|f| f.tilt_deg),
             confidence: face.map(|f| f.confidence),
             valid_pixels,
+            visible_mm: row.visible.map(|v| v.lengths_mm),
+            edge_lines: row.image_angle.ok().and_then(|a| a.lines),
             contacts: row.contacts.as_ref().map(|c| c.to_string()),
             status: row.status.to_string(),
             picked: pick.is_some(),
@@ -156,9 +163,11 @@ mod tests {
             edge_mm: 10.0,
             depth,
             layer,
+            visible: None,
             image_angle: Ok(EdgeAngle {
                 deg: 0.0,
                 edge: [[0.0; 2]; 2],
+                lines: Some(4),
             }),
             angle_deg,
             contacts,

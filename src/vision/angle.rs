@@ -57,7 +57,18 @@ impl Default for AngleParams {
 pub struct EdgeAngle {
     pub deg: f32,
     pub edge: [[f32; 2]; 2],
+    /// The edge histogram only: how many of the face's sides got a line
+    /// that agrees with `deg` ([`refine_by_edge_lines`]; 0 when no side
+    /// got one). `None` for the estimators that fit no lines.
+    pub lines: Option<u8>,
 }
+
+/// An angle that fewer of the face's sides support than this is weak: one
+/// line may follow a neighbour's edge, a black line or a dent rather than
+/// the face's border. On 800 random held-out scenes (`bench plan --random
+/// 200`, seeds 1-4), 3 of the 4 angles more than 3 degrees off on whole
+/// faces had one supporting side, and 6 of the 3338 good ones.
+pub const MIN_LINES: u8 = 2;
 
 /// Why no angle could be estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -220,6 +231,7 @@ fn edge_angle(a: [f64; 2], b: [f64; 2]) -> EdgeAngle {
     EdgeAngle {
         deg: fold90(deg),
         edge: [a, b].map(|p| [p[0] as f32, p[1] as f32]),
+        lines: None,
     }
 }
 
@@ -413,12 +425,14 @@ pub fn edge_histogram_angle(
         }
     }
     let coarse = fold90((s.atan2(c).to_degrees() / 4.0) as f32);
-    let deg = refine_by_edge_lines(params, image, mask, centre, coarse, scratch).unwrap_or(coarse);
+    let (deg, lines) =
+        refine_by_edge_lines(params, image, mask, centre, coarse, scratch).unwrap_or((coarse, 0));
     let len = (mask.area() as f32).sqrt() / 2.0;
     let (sin, cos) = deg.to_radians().sin_cos();
     Ok(EdgeAngle {
         deg,
         edge: [centre, [centre[0] + len * cos, centre[1] + len * sin]],
+        lines: Some(lines),
     })
 }
 
@@ -447,8 +461,8 @@ const SIDE_AGREE_DEG: f32 = 2.0;
 /// points farther than [`LINE_INLIER_PX`] from it. Of the sides' line
 /// angles, those within [`SIDE_AGREE_DEG`] of the one with the most
 /// support are combined by the weighted circular mean over `4 theta`, each
-/// side weighted by its inliers' total magnitude. `None` when no side has
-/// enough points.
+/// side weighted by its inliers' total magnitude. Returns the angle and the
+/// number of sides combined; `None` when no side has enough points.
 pub fn refine_by_edge_lines(
     params: &AngleParams,
     image: GrayView<'_>,
@@ -456,7 +470,7 @@ pub fn refine_by_edge_lines(
     centre: [f32; 2],
     coarse: f32,
     scratch: &mut AngleScratch,
-) -> Option<f32> {
+) -> Option<(f32, u8)> {
     let (w, h) = (image.width() as i64, image.height() as i64);
     let r = i64::from(params.band_px.max(1)) + 2;
     scratch.raster.fill(mask);
@@ -562,15 +576,16 @@ pub fn refine_by_edge_lines(
         .flatten()
         .copied()
         .max_by(|a, b| support(a.0).total_cmp(&support(b.0)))?;
-    let (mut c4, mut s4) = (0.0, 0.0);
+    let (mut c4, mut s4, mut lines) = (0.0, 0.0, 0);
     for &(a, weight) in sides.iter().flatten() {
         if error_mod90(a, anchor) <= SIDE_AGREE_DEG {
             let a = 4.0 * f64::from(a).to_radians();
             c4 += weight * a.cos();
             s4 += weight * a.sin();
+            lines += 1;
         }
     }
-    Some(fold90((s4.atan2(c4).to_degrees() / 4.0) as f32))
+    Some((fold90((s4.atan2(c4).to_degrees() / 4.0) as f32), lines))
 }
 
 /// A fitted line: centroid, unit direction and the points' total weight.

@@ -85,6 +85,10 @@ pub struct FuseParams {
     pub bin_width_mm: f32,
     /// Fewer valid depths than this and the face is flagged, not guessed.
     pub min_valid_pixels: usize,
+    /// A confidence below this and the face is flagged (mode and plane):
+    /// its depths are spread over several heights (a mask over a side face
+    /// or two surfaces), so the mode is one guess among several.
+    pub min_confidence: f32,
     /// Depths outside `[lo, hi]` mm above the stage are not physical for the
     /// bin and are treated as invalid (stereo blunders).
     pub z_range_mm: [f32; 2],
@@ -100,6 +104,7 @@ impl Default for FuseParams {
             method: DepthMethod::Mode,
             bin_width_mm: 0.5,
             min_valid_pixels: 30,
+            min_confidence: 0.3,
             z_range_mm: [-5.0, 150.0],
             plane_inlier_mm: 0.5,
             plane_trials: 64,
@@ -153,7 +158,7 @@ pub struct FusedFace {
 }
 
 /// Why a face got no depth. Such a face is reported, never guessed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub enum DepthFlag {
     /// Too few valid depths inside the mask.
     TooFewDepths {
@@ -163,6 +168,9 @@ pub enum DepthFlag {
     },
     /// The valid depths do not span a plane (for instance all on one line).
     NoPlane { valid_pixels: usize },
+    /// Too few of the valid depths agree with the face's depth
+    /// ([`FusedFace::confidence`]).
+    Spread { confidence: f32, required: f32 },
     /// The point map refused the face centre.
     CentreUnmapped,
 }
@@ -356,6 +364,14 @@ impl Fuser {
                 (z, inlier_count as f32 / valid_pixels as f32)
             }
         };
+        // The mean is the ablation's baseline (bench plan): it is reported
+        // as it is, to show what it does with spread depths.
+        if self.params.method != DepthMethod::Mean && confidence < self.params.min_confidence {
+            return Ok(FaceDepth::Flagged(DepthFlag::Spread {
+                confidence,
+                required: self.params.min_confidence,
+            }));
+        }
         Ok(FaceDepth::Fused(FusedFace {
             z_mm: z as f32,
             centre_mm: [centre[0], centre[1]],
@@ -757,6 +773,40 @@ pub(crate) mod tests {
             }) => {}
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn depths_spread_over_several_heights_are_flagged_not_guessed() {
+        let cam = DownCamera::standard();
+        let inst = square_instance(560, 460, 40);
+        // A mask over a steep side face: heights from 10 to 20 mm across it,
+        // no height holding more than a few per cent of the depths.
+        let disp = disparity(
+            &cam,
+            |u, _| 10.0 + (u as f32 - 560.0) / 4.0,
+            |_, _| 0.0,
+            |_, _| false,
+        );
+        match fuse(DepthMethod::Mode, &disp, &inst) {
+            FaceDepth::Flagged(DepthFlag::Spread {
+                confidence,
+                required,
+            }) => assert!(confidence < 0.1 && required == 0.3, "{confidence}"),
+            other => panic!("{other:?}"),
+        }
+        // Two heights, half the mask each (a face and its neighbour under
+        // one mask): half the depths agree, above the limit, so the face
+        // keeps a depth and the plan's shape checks decide.
+        let disp = disparity(
+            &cam,
+            |u, _| if u < 580 { 10.0 } else { 20.0 },
+            |_, _| 0.0,
+            |_, _| false,
+        );
+        assert!(matches!(
+            fuse(DepthMethod::Mode, &disp, &inst),
+            FaceDepth::Fused(_)
+        ));
     }
 
     #[test]
