@@ -195,3 +195,30 @@ yaw_deg = 60.0
         assert_eq!(m.layer, m.truth.layer, "cube {}", m.truth.id);
     }
 }
+
+/// Held-out scene 161 of `bench plan --seed 5`: a 5 mm cube on layer 2,
+/// partly under a layer-3 cube, whose mask takes in the visible part of
+/// the layer-1 cube beside and below it. Read from the whole mask's
+/// outline, its angle was that lower cube's (12.5 deg for a yaw of 70.1)
+/// and the face was pickable; read from the pixels at the face's height it
+/// is its own.
+#[test]
+fn a_raised_face_keeps_its_angle_when_its_mask_takes_in_the_cube_below() {
+    let world = pickcell::cli::plan::random_scene(5, 161).unwrap();
+    let config = configured_for(&Config::default(), &world);
+    let mut eval = evaluator(&config, &world);
+    let result = eval.run(&world, 161).unwrap();
+    let m = result
+        .chain
+        .matches
+        .iter()
+        .find(|m| m.truth.id == 8)
+        .expect("the raised cube is found");
+    let angle = m.angle_deg.expect("an angle");
+    let da = error_mod90(angle, m.truth.yaw_deg);
+    assert!(
+        da <= ANGLE_LIMIT_DEG,
+        "angle {angle:.1} vs {:.1} deg",
+        m.truth.yaw_deg
+    );
+}

@@ -63,6 +63,23 @@ const MAX_AREA_RATIO: f32 = 1.4;
 /// measured along the wrong axes (at 45 degrees both span 1.41 edges).
 const SQUARE_SHARE: f32 = 0.2;
 
+/// Whether pixel `(u, v)` lies on a face at height `z_mm`: within
+/// [`ON_FACE_MM`] of it; `None` where it has no depth.
+pub fn on_face(
+    z_mm: f32,
+    u: u32,
+    v: u32,
+    disparity: &DisparityView<'_>,
+    map: &impl PointMap,
+) -> Option<bool> {
+    match disparity.get(u, v) {
+        Some(q) if q != INVALID_DISPARITY => map
+            .point(u as f32, v as f32, q)
+            .map(|p| (p[2] - z_mm).abs() <= ON_FACE_MM),
+        _ => None,
+    }
+}
+
 /// Whether what is `visible` of a face shows the whole face of edge
 /// `edge_mm` at its angle, and only that face, so that its centre is
 /// measured, not completed from a part or taken from a mask that is not
@@ -269,14 +286,8 @@ impl FaceExtent {
         // no evidence for the extent either (they may lie on a side face),
         // but they count in the profile, which must not thin out where the
         // face itself lacks depth (low texture, a stereo occlusion).
-        let on_face = |u: u32, v: u32| match disparity.get(u, v) {
-            Some(q) if q != INVALID_DISPARITY => map
-                .point(u as f32, v as f32, q)
-                .map(|p| (p[2] - z).abs() <= ON_FACE_MM),
-            _ => None,
-        };
         for (u, v) in mask.pixels() {
-            let on = on_face(u, v);
+            let on = on_face(z, u, v, disparity, map);
             if on == Some(false) {
                 continue;
             }

@@ -128,6 +128,8 @@ pub struct Planner {
     candidates: Vec<Corner>,
     per_instance: Vec<Vec<Corner>>,
     scratch: AngleScratch,
+    /// The mask of the instance being planned, less its pixels off the face.
+    face_mask: Mask,
     obstacles: Vec<Obstacle>,
 }
 
@@ -143,6 +145,7 @@ impl Planner {
             candidates: Vec::new(),
             per_instance: Vec::new(),
             scratch: AngleScratch::default(),
+            face_mask: Mask::new(),
             obstacles: Vec::new(),
         })
     }
@@ -193,17 +196,31 @@ impl Planner {
             .fold(CubeClass::Edge10.edge_mm(), f32::max);
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
             let mut depth = self.fuser.fuse(inst, disparity, map)?;
-            let image_angle = angle::estimate(
-                &self.params.angle,
-                image,
-                &inst.mask,
-                corners,
-                &mut self.scratch,
-            );
             let face = match &depth {
                 FaceDepth::Fused(face) => Some(*face),
                 FaceDepth::Flagged(_) => None,
             };
+            // The angle is read from the face's own outline: mask pixels
+            // whose depth puts them off the face are left out. Where a lower
+            // neighbour's visible part was merged into the mask, its edges
+            // gave the face the neighbour's angle.
+            let outline = match &face {
+                Some(f) => {
+                    self.face_mask.refill(inst.bbox, |u, v| {
+                        inst.mask.contains(u, v)
+                            && centre::on_face(f.z_mm, u, v, disparity, map) != Some(false)
+                    });
+                    &self.face_mask
+                }
+                None => &inst.mask,
+            };
+            let image_angle = angle::estimate(
+                &self.params.angle,
+                image,
+                outline,
+                corners,
+                &mut self.scratch,
+            );
             let angle_deg = match (&face, &image_angle) {
                 (Some(face), Ok(a)) => cell_angle(face, a, map),
                 _ => None,
