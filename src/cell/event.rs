@@ -52,6 +52,10 @@ pub enum NoPickReason {
     Unreachable,
     /// Every candidate is on the cell's skip list.
     Skipped,
+    /// Nothing is blocked, but no candidate could be measured well enough
+    /// to take: too little or spread depth, no or a weak angle, or only
+    /// part of its face in view. The plan does not guess.
+    Unmeasured,
 }
 
 /// The controller's own stages whose time budget the I/O loop watches.

@@ -246,8 +246,54 @@ impl Perceiver {
                     tool: g.tool,
                 })
             }
-            Choice::None(NoPick::EmptyBin) => Err(NoPickReason::Skipped),
-            Choice::None(_) => Err(NoPickReason::Blocked),
+            Choice::None(why) => Err(no_pick_reason(why)),
         }
+    }
+}
+
+/// The cell's reason for a plan without a pick: blocked where anything is
+/// (taking a neighbour may free it), unmeasured where only the plan's own
+/// doubts stand in the way.
+fn no_pick_reason(why: &NoPick) -> NoPickReason {
+    match *why {
+        NoPick::EmptyBin => NoPickReason::Skipped,
+        NoPick::Unpickable {
+            blocked: 0,
+            no_depth,
+            no_angle,
+            weak_angle,
+            centre_uncertain,
+            ..
+        } if no_depth + no_angle + weak_angle + centre_uncertain > 0 => NoPickReason::Unmeasured,
+        NoPick::Unpickable { .. } => NoPickReason::Blocked,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unpickable(blocked: usize, centre_uncertain: usize, tilted: usize) -> NoPick {
+        NoPick::Unpickable {
+            blocked,
+            tilted,
+            no_depth: 0,
+            no_angle: 0,
+            weak_angle: 0,
+            centre_uncertain,
+            tool_does_not_fit: 0,
+            skipped: 0,
+        }
+    }
+
+    #[test]
+    fn a_plan_stuck_on_its_own_doubts_says_so() {
+        assert_eq!(
+            no_pick_reason(&unpickable(0, 2, 0)),
+            NoPickReason::Unmeasured
+        );
+        assert_eq!(no_pick_reason(&unpickable(1, 2, 0)), NoPickReason::Blocked);
+        assert_eq!(no_pick_reason(&unpickable(0, 0, 1)), NoPickReason::Blocked);
+        assert_eq!(no_pick_reason(&NoPick::EmptyBin), NoPickReason::Skipped);
     }
 }
