@@ -220,7 +220,7 @@ pub struct FaceExtent {
 
 /// What of a face is in view: its visible lengths along its two edges
 /// (the first at its angle) and its mask's area.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Visible {
     pub lengths_mm: [f32; 2],
     pub mask_mm2: f32,
