@@ -24,7 +24,20 @@
 //! tail beyond where the count falls to half its median. The length in
 //! excess of the edge is taken off the sides in proportion to their tails,
 //! evenly when neither has one (the rule before).
+//!
+//! Better than any of that are the face's sides themselves: the angle
+//! estimator fits a straight line to each side's image edge, to a fraction
+//! of a pixel, wherever the side shows one that agrees with the angle
+//! ([`EdgeAngle::sides_px`]). An axis with both sides' lines an edge apart
+//! is centred between them; an axis with one line that runs along the
+//! mask's border on its side is centred half an edge inwards from it, which
+//! also completes a partly hidden face or one the segmentation found only in
+//! part. The mask's extent decides only where the lines do not (no line,
+//! a pair not an edge apart, a lone line away from the mask's border). On
+//! 1600 random held-out scenes this took the measured faces' xy error from
+//! 0.08 to 0.01 mm at the mean (docs/plan-bench.md, 2026-12-17 session 7).
 
+use crate::vision::angle::EdgeAngle;
 use crate::vision::fuse::{DisparityView, FusedFace, PointMap, INVALID_DISPARITY};
 use crate::vision::instance::Mask;
 use crate::vision::layers::MeasuredSize;
@@ -62,6 +75,14 @@ const MAX_AREA_RATIO: f32 = 1.4;
 /// Both lengths past the edge by more than this share of it: a square
 /// measured along the wrong axes (at 45 degrees both span 1.41 edges).
 const SQUARE_SHARE: f32 = 0.2;
+
+/// Two side lines of an axis further than this from an edge apart are not
+/// both the face's borders, mm (whole faces measure within 0.1 mm, the
+/// 99.5th percentile of 5 mm faces 0.3).
+const LINE_WIDTH_MM: f32 = 0.4;
+/// A single side line further than this from the mask's border on its side
+/// is not the face's border, mm.
+const LINE_NEAR_MM: f32 = 1.0;
 
 /// Whether pixel `(u, v)` lies on a face at height `z_mm`: within
 /// [`ON_FACE_MM`] of it; `None` where it has no depth.
@@ -108,6 +129,12 @@ struct Axis {
     /// The low and high borders where the profile falls to half its
     /// median, mm from the fused centre ([`Profile::core`]).
     core: [f32; 2],
+    /// The low and high sides' straight lines in the image (the angle
+    /// estimator's), as borders, mm from the fused centre.
+    line: [Option<f32>; 2],
+    /// The smallest and largest projection of the mask pixels not off the
+    /// face, with or without depth: how far the mask reaches.
+    reach: [f32; 2],
 }
 
 impl Axis {
@@ -117,6 +144,26 @@ impl Axis {
     /// thin tails (beyond the profile's `core`, less one bin of `bin_mm`
     /// for where a border falls inside its bin), evenly where neither side
     /// has one.
+    /// Middle of the axis from its sides' image lines, where they can be
+    /// trusted: two lines an edge apart (within [`LINE_WIDTH_MM`]), or one
+    /// line that runs along the mask's border on its side (within
+    /// [`LINE_NEAR_MM`] of the outer edge of the mask's extreme pixel there,
+    /// pixels without depth included: a border of a raised face often has
+    /// none), half an edge inwards. A line two borders apart from its pair,
+    /// or away from the mask, follows another edge: a neighbour's, an
+    /// occluder's, a black line.
+    fn line_mid(&self, px_mm: f32, edge_mm: f32) -> Option<f32> {
+        let (lo, hi) = (self.reach[0] - px_mm / 2.0, self.reach[1] + px_mm / 2.0);
+        match self.line {
+            [Some(l), Some(h)] => {
+                ((h - l - edge_mm).abs() <= LINE_WIDTH_MM).then_some((l + h) / 2.0)
+            }
+            [Some(l), None] => ((l - lo).abs() <= LINE_NEAR_MM).then_some(l + edge_mm / 2.0),
+            [None, Some(h)] => ((h - hi).abs() <= LINE_NEAR_MM).then_some(h - edge_mm / 2.0),
+            [None, None] => None,
+        }
+    }
+
     fn whole_mid(&self, lo: f32, hi: f32, edge_mm: f32, bin_mm: f32) -> f32 {
         let excess = hi - lo - edge_mm;
         let tails = [
@@ -234,6 +281,7 @@ impl FaceExtent {
     pub fn measure(
         face: &FusedFace,
         angle_deg: f32,
+        lines: &EdgeAngle,
         reach_mm: f32,
         mask: &Mask,
         disparity: &DisparityView<'_>,
@@ -267,6 +315,8 @@ impl FaceExtent {
             hi: f32::NEG_INFINITY,
             hidden: [false; 2],
             core: [0.0; 2],
+            line: [None; 2],
+            reach: [f32::INFINITY, f32::NEG_INFINITY],
         });
         let mut profiles = [(); 2].map(|_| Profile::new(PROFILE_BIN_PX * px_mm));
         // Per axis and lane, the lowest and highest projection of an on-face
@@ -299,6 +349,7 @@ impl FaceExtent {
             for (k, (a, profile)) in axes.iter_mut().zip(&mut profiles).enumerate() {
                 let t = ts[k];
                 profile.add(t);
+                a.reach = [a.reach[0].min(t), a.reach[1].max(t)];
                 if on.is_none() {
                     continue;
                 }
@@ -318,6 +369,20 @@ impl FaceExtent {
         }
         for (a, profile) in axes.iter_mut().zip(&profiles) {
             a.core = profile.core(a.lo, a.hi, px_mm / 2.0);
+        }
+        // Each side line of the image, through its point nearest the mask
+        // centroid, on the axis its normal runs along.
+        let [cu, cv] = lines.edge[0];
+        for (side, offset) in lines.sides_px.iter().enumerate() {
+            let Some(offset) = *offset else { continue };
+            let (s, c) = (lines.deg + 90.0 * side as f32).to_radians().sin_cos();
+            let (du, dv) = (cu + offset * c - u0, cv + offset * s - v0);
+            let at = [j[0][0] * du + j[0][1] * dv, j[1][0] * du + j[1][1] * dv];
+            let normal = [j[0][0] * c + j[0][1] * s, j[1][0] * c + j[1][1] * s];
+            let along = axes.map(|a| normal[0] * a.dir[0] + normal[1] * a.dir[1]);
+            let k = usize::from(along[1].abs() > along[0].abs());
+            let a = &mut axes[k];
+            a.line[usize::from(along[k] > 0.0)] = Some(at[0] * a.dir[0] + at[1] * a.dir[1]);
         }
         // Is the surface beyond pixel `at`, `dir` (cell mm, unit) outwards,
         // higher than the face? Walk outwards up to `reach_mm`: the first
@@ -403,13 +468,16 @@ impl FaceExtent {
     }
 
     /// The whole face's centre in the cell frame (x, y mm) for a face of
-    /// edge `edge_mm`.
+    /// edge `edge_mm`: along each axis from the side lines where they can
+    /// be trusted ([`Axis::line_mid`]), else from the extent.
     pub fn whole_centre(&self, edge_mm: f32) -> [f32; 2] {
         let mut offset = [0.0f32; 2];
         for (k, a) in self.axes.iter().enumerate() {
             let (lo, hi) = (a.lo - self.px_mm / 2.0, a.hi + self.px_mm / 2.0);
             let mid = (lo + hi) / 2.0;
-            offset[k] = if hi - lo >= edge_mm {
+            offset[k] = if let Some(m) = a.line_mid(self.px_mm, edge_mm) {
+                m
+            } else if hi - lo >= edge_mm {
                 a.whole_mid(lo, hi, edge_mm, PROFILE_BIN_PX * self.px_mm)
             } else {
                 match a.hidden {
@@ -449,10 +517,33 @@ mod tests {
         blind: impl Fn(u32, u32) -> bool,
         occluder: impl Fn(u32, u32) -> bool,
     ) -> ([f32; 2], [f32; 2]) {
+        let cover = |u: u32, v: u32| occluder(u, v).then_some(2.0 * Z_MM);
+        centre_with_lines(extra, blind, cover, [None; 4], 10.0)
+    }
+
+    /// The face's borders in the image: the square's pixels end half a
+    /// pixel beyond these.
+    const RIGHT: f32 = 621.5;
+    const LOWER: f32 = 521.5;
+    const LEFT: f32 = 578.5;
+    const UPPER: f32 = 478.5;
+
+    /// As [`centre_of`], with the square's pixels where `cover` gives a
+    /// height left out of the mask and at that height, the image lines of
+    /// the sides at `borders` (the right, lower, left and upper side: u, v,
+    /// u, v px; the angle estimator's sides 0 to 3 at 0 degrees) and an edge
+    /// of `edge_mm`.
+    fn centre_with_lines(
+        extra: impl Fn(u32, u32) -> bool,
+        blind: impl Fn(u32, u32) -> bool,
+        cover: impl Fn(u32, u32) -> Option<f32>,
+        borders: [Option<f32>; 4],
+        edge_mm: f32,
+    ) -> ([f32; 2], [f32; 2]) {
         let cam = DownCamera::standard();
         let d = cam.disp16(Z_MM).round() as u16;
         let square = |u: u32, v: u32| (579..=621).contains(&u) && (479..=521).contains(&v);
-        let inside = |u: u32, v: u32| (square(u, v) && !occluder(u, v)) || extra(u, v);
+        let inside = |u: u32, v: u32| (square(u, v) && cover(u, v).is_none()) || extra(u, v);
         let bbox = BBox {
             x0: 560,
             y0: 460,
@@ -463,8 +554,8 @@ mod tests {
         let mut disp = vec![cam.disp16(0.0).round() as u16; W * H];
         for v in 440..580 {
             for u in 540..680 {
-                if occluder(u, v) {
-                    disp[v as usize * W + u as usize] = cam.disp16(2.0 * Z_MM).round() as u16;
+                if let Some(z) = cover(u, v) {
+                    disp[v as usize * W + u as usize] = cam.disp16(z).round() as u16;
                 }
             }
         }
@@ -487,9 +578,22 @@ mod tests {
             confidence: 1.0,
         };
         let disparity = DisparityView::new(W, H, &disp).unwrap();
-        let extent = FaceExtent::measure(&face, 0.0, 10.0, &mask, &disparity, &cam).unwrap();
+        let [right, lower, left, upper] = borders;
+        let lines = EdgeAngle {
+            deg: 0.0,
+            edge: [[cu, cv], [cu + 1.0, cv]],
+            lines: Some(borders.iter().flatten().count() as u8),
+            sides_px: [
+                right.map(|u| u - cu),
+                lower.map(|v| v - cv),
+                left.map(|u| cu - u),
+                upper.map(|v| cv - v),
+            ],
+        };
+        let extent =
+            FaceExtent::measure(&face, 0.0, &lines, 10.0, &mask, &disparity, &cam).unwrap();
         let truth = cam.point(600.0, 500.0, d).unwrap();
-        (extent.whole_centre(10.0), [truth[0], truth[1]])
+        (extent.whole_centre(edge_mm), [truth[0], truth[1]])
     }
 
     fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
@@ -502,10 +606,6 @@ mod tests {
         assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
     }
 
-    /// The mask spills a wedge 8 rows deep (2 mm) below the face, at the
-    /// face's height: the middle of the extreme pixels is 1 mm off; what
-    /// stays of the tail (a bin's allowance and the bin it ends in) keeps
-    /// 0.4 mm of that, within the 0.5 mm target.
     /// The shape checks on what is visible of a 5 mm face.
     #[test]
     fn only_one_whole_face_in_view_has_a_measured_centre() {
@@ -531,6 +631,10 @@ mod tests {
         assert!(!whole([5.9, 5.9], 40.0));
     }
 
+    /// The mask spills a wedge 8 rows deep (2 mm) below the face, at the
+    /// face's height: the middle of the extreme pixels is 1 mm off; what
+    /// stays of the tail (a bin's allowance and the bin it ends in) keeps
+    /// 0.4 mm of that, within the 0.5 mm target.
     #[test]
     fn a_thin_wedge_beyond_a_side_does_not_move_the_centre() {
         let wedge =
@@ -562,5 +666,53 @@ mod tests {
         let blind = |u: u32, v: u32| u < 582 && v > 508;
         let (got, want) = centre_of(|_, _| false, blind, occluder);
         assert!(distance(got, want) < 0.5, "{got:?} for {want:?}");
+    }
+
+    /// The mask spills 5 rows (1.2 mm) over the whole lower side at the
+    /// face's height (a raised face's disparity running onto the cube
+    /// below), too wide for a thin tail: the extent centre is 0.6 mm off.
+    /// The side lines are the face's borders, and put it back.
+    #[test]
+    fn side_lines_centre_a_mask_that_spills_over_a_side() {
+        let spill = |u: u32, v: u32| (522..527).contains(&v) && (579..=621).contains(&u);
+        let none = |_: u32, _: u32| false;
+        let (got, want) = centre_with_lines(spill, none, |_, _| None, [None; 4], 10.5);
+        assert!(distance(got, want) > 0.3, "{got:?} for {want:?}");
+        let borders = [Some(RIGHT), Some(LOWER), Some(LEFT), Some(UPPER)];
+        let (got, want) = centre_with_lines(spill, none, |_, _| None, borders, 10.5);
+        assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
+    }
+
+    /// The mask lost the face's lower half (a segmentation that found the
+    /// face only in part). Beyond the cut the face goes on at its height to
+    /// the stage, so the extent takes the cut for a true border and
+    /// centres the upper half, 2.6 mm off. The upper side's line runs along
+    /// the mask and, half an edge down, gives the centre.
+    #[test]
+    fn one_side_line_completes_a_face_found_in_part() {
+        let lost = |_: u32, v: u32| (v > 500).then_some(Z_MM);
+        let none = |_: u32, _: u32| false;
+        let (got, want) = centre_with_lines(none, none, lost, [None; 4], 10.5);
+        assert!(distance(got, want) > 2.0, "{got:?} for {want:?}");
+        let borders = [Some(RIGHT), None, Some(LEFT), Some(UPPER)];
+        let (got, want) = centre_with_lines(none, none, lost, borders, 10.5);
+        assert!(distance(got, want) < 0.05, "{got:?} for {want:?}");
+    }
+
+    /// Lines that are not the face's borders: a lower line 2 mm beyond the
+    /// face (a neighbour's edge: the pair is an edge and 2 mm apart), and
+    /// an upper line alone 2 mm inside the mask (a black line). Both are
+    /// left out: the centre is the extent's, as without lines.
+    #[test]
+    fn side_lines_off_the_face_borders_are_left_out() {
+        let none = |_: u32, _: u32| false;
+        let bare = |_: u32, _: u32| None;
+        let (plain, _) = centre_with_lines(none, none, bare, [None; 4], 10.5);
+        let neighbour = [None, Some(LOWER + 8.0), None, Some(UPPER)];
+        let (got, _) = centre_with_lines(none, none, bare, neighbour, 10.5);
+        assert_eq!(got, plain);
+        let black_line = [None, None, None, Some(UPPER + 8.0)];
+        let (got, _) = centre_with_lines(none, none, bare, black_line, 10.5);
+        assert_eq!(got, plain);
     }
 }

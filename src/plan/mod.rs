@@ -225,10 +225,10 @@ impl Planner {
                 (Some(face), Ok(a)) => cell_angle(face, a, map),
                 _ => None,
             };
-            let extent = match (&face, angle_deg) {
-                (Some(face), Some(a)) => {
-                    centre::FaceExtent::measure(face, a, reach_mm, &inst.mask, disparity, map)
-                }
+            let extent = match (&face, angle_deg, &image_angle) {
+                (Some(face), Some(a), Ok(lines)) => centre::FaceExtent::measure(
+                    face, a, lines, reach_mm, &inst.mask, disparity, map,
+                ),
                 _ => None,
             };
             let edge_mm = self.edge_of(inst, face.as_ref(), extent.as_ref());

@@ -67,6 +67,13 @@ impl fmt::Display for Why {
                 confidence * 100.0,
                 required * 100.0
             ),
+            Why::NoDepth(DepthFlag::Steep {
+                tilt_deg,
+                limit_deg,
+            }) => write!(
+                f,
+                "not a top face: depths on a plane tilted {tilt_deg:.0} deg, a top face at most {limit_deg:.0}"
+            ),
             Why::NoDepth(DepthFlag::CentreUnmapped) => {
                 f.write_str("too little depth: centre unmapped")
             }
@@ -364,6 +371,7 @@ mod tests {
                 deg: 30.0,
                 edge: [[0.0; 2], [1.0, 0.0]],
                 lines: Some(4),
+                sides_px: [None; 4],
             }),
             angle_deg: Some(30.0),
             contacts: Some(Contacts::Gripper {

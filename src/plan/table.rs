@@ -168,6 +168,7 @@ mod tests {
                 deg: 0.0,
                 edge: [[0.0; 2]; 2],
                 lines: Some(4),
+                sides_px: [None; 4],
             }),
             angle_deg,
             contacts,

@@ -61,6 +61,10 @@ pub struct EdgeAngle {
     /// that agrees with `deg` ([`refine_by_edge_lines`]; 0 when no side
     /// got one). `None` for the estimators that fit no lines.
     pub lines: Option<u8>,
+    /// The edge histogram only: per side `k` (outward normal at `deg + 90 k`
+    /// degrees), the distance of its line from `edge[0]` along that normal,
+    /// px; `None` where the side got no line that agrees with `deg`.
+    pub sides_px: [Option<f32>; 4],
 }
 
 /// An angle that fewer of the face's sides support than this is weak: one
@@ -232,6 +236,7 @@ fn edge_angle(a: [f64; 2], b: [f64; 2]) -> EdgeAngle {
         deg: fold90(deg),
         edge: [a, b].map(|p| [p[0] as f32, p[1] as f32]),
         lines: None,
+        sides_px: [None; 4],
     }
 }
 
@@ -425,14 +430,15 @@ pub fn edge_histogram_angle(
         }
     }
     let coarse = fold90((s.atan2(c).to_degrees() / 4.0) as f32);
-    let (deg, lines) =
-        refine_by_edge_lines(params, image, mask, centre, coarse, scratch).unwrap_or((coarse, 0));
+    let (deg, lines, sides_px) = refine_by_edge_lines(params, image, mask, centre, coarse, scratch)
+        .unwrap_or((coarse, 0, [None; 4]));
     let len = (mask.area() as f32).sqrt() / 2.0;
     let (sin, cos) = deg.to_radians().sin_cos();
     Ok(EdgeAngle {
         deg,
         edge: [centre, [centre[0] + len * cos, centre[1] + len * sin]],
         lines: Some(lines),
+        sides_px,
     })
 }
 
@@ -461,8 +467,10 @@ const SIDE_AGREE_DEG: f32 = 2.0;
 /// points farther than [`LINE_INLIER_PX`] from it. Of the sides' line
 /// angles, those within [`SIDE_AGREE_DEG`] of the one with the most
 /// support are combined by the weighted circular mean over `4 theta`, each
-/// side weighted by its inliers' total magnitude. Returns the angle and the
-/// number of sides combined; `None` when no side has enough points.
+/// side weighted by its inliers' total magnitude. Returns the angle, the
+/// number of sides combined and, for each of them, how far its line lies
+/// from `centre` ([`EdgeAngle::sides_px`]); `None` when no side has enough
+/// points.
 pub fn refine_by_edge_lines(
     params: &AngleParams,
     image: GrayView<'_>,
@@ -470,7 +478,7 @@ pub fn refine_by_edge_lines(
     centre: [f32; 2],
     coarse: f32,
     scratch: &mut AngleScratch,
-) -> Option<(f32, u8)> {
+) -> Option<(f32, u8, [Option<f32>; 4])> {
     let (w, h) = (image.width() as i64, image.height() as i64);
     let r = i64::from(params.band_px.max(1)) + 2;
     scratch.raster.fill(mask);
@@ -554,12 +562,12 @@ pub fn refine_by_edge_lines(
         let Some(line) = fit_line(points.iter().filter(of_side), None) else {
             continue;
         };
-        let Some((_, dir, weight)) =
+        let Some((at, dir, weight)) =
             fit_line(points.iter().filter(of_side), Some((line, LINE_INLIER_PX)))
         else {
             continue;
         };
-        *slot = Some((fold90(dir[1].atan2(dir[0]).to_degrees() as f32), weight));
+        *slot = Some((fold90(dir[1].atan2(dir[0]).to_degrees() as f32), weight, at));
     }
     // The sides that agree with the best-supported one: a side whose line
     // follows an occluder's edge or a neighbour's is left out.
@@ -567,25 +575,41 @@ pub fn refine_by_edge_lines(
         sides
             .iter()
             .flatten()
-            .filter(|(b, _)| error_mod90(a, *b) <= SIDE_AGREE_DEG)
-            .map(|(_, w)| w)
+            .filter(|(b, _, _)| error_mod90(a, *b) <= SIDE_AGREE_DEG)
+            .map(|(_, w, _)| w)
             .sum()
     };
-    let (anchor, _) = sides
+    let (anchor, _, _) = sides
         .iter()
         .flatten()
         .copied()
         .max_by(|a, b| support(a.0).total_cmp(&support(b.0)))?;
+    let agrees = |side: &Option<(f32, f64, [f64; 2])>| {
+        side.filter(|(a, _, _)| error_mod90(*a, anchor) <= SIDE_AGREE_DEG)
+    };
     let (mut c4, mut s4, mut lines) = (0.0, 0.0, 0);
-    for &(a, weight) in sides.iter().flatten() {
-        if error_mod90(a, anchor) <= SIDE_AGREE_DEG {
-            let a = 4.0 * f64::from(a).to_radians();
-            c4 += weight * a.cos();
-            s4 += weight * a.sin();
-            lines += 1;
+    for (a, weight, _) in sides.iter().filter_map(agrees) {
+        let a = 4.0 * f64::from(a).to_radians();
+        c4 += weight * a.cos();
+        s4 += weight * a.sin();
+        lines += 1;
+    }
+    let deg = fold90((s4.atan2(c4).to_degrees() / 4.0) as f32);
+    // Side s was gathered around the normal at `coarse + 90 s`; with the
+    // refined angle, which may have folded past 0 or 90 (a refined 0.3
+    // next to a coarse 89.8), it is the side whose normal is at `deg + 90 k`
+    // nearest that.
+    let turn = f64::from(fold90(deg - coarse + 45.0) - 45.0);
+    let shift = ((f64::from(coarse) + turn - f64::from(deg)) / 90.0).round() as i64;
+    let mut offsets = [None; 4];
+    for (s, side) in sides.iter().enumerate() {
+        if let Some((_, _, at)) = agrees(side) {
+            let k = (s as i64 + shift).rem_euclid(4) as usize;
+            let a = (f64::from(deg) + 90.0 * k as f64).to_radians();
+            offsets[k] = Some(((at[0] - cu) * a.cos() + (at[1] - cv) * a.sin()) as f32);
         }
     }
-    Some((fold90((s4.atan2(c4).to_degrees() / 4.0) as f32), lines))
+    Some((deg, lines, offsets))
 }
 
 /// A fitted line: centroid, unit direction and the points' total weight.
@@ -903,6 +927,37 @@ pub(crate) mod tests {
                         assert!(max < 3.0, "{name} max error {max} at side {side}");
                     }
                 }
+            }
+        }
+    }
+
+    /// Each side's line lies half a side out from the square's centre; seen
+    /// from a point 3 px right of and 2 px above the centre, side k (outward
+    /// normal at the angle + 90 k degrees) lies that point's offset along
+    /// the normal nearer. At 89.8 degrees from a coarse 0.1 the refined
+    /// angle folds past 90, and the sides must be renumbered with it.
+    #[test]
+    fn side_lines_are_numbered_from_the_refined_angle() {
+        for (deg, coarse) in [(30.0f32, 31.0f32), (89.8, 0.1), (0.2, 89.9)] {
+            let (c, side) = (100.0, 40.0);
+            let scene = render(200, 200, &[(c, c, side, deg)]);
+            let image = GrayView::new(scene.width, scene.height, &scene.image).unwrap();
+            let mask = &scene.instances[0].mask;
+            let from = [c + 3.0, c - 2.0];
+            let params = AngleParams::default();
+            let mut scratch = AngleScratch::default();
+            let (got, lines, sides) =
+                refine_by_edge_lines(&params, image, mask, from, coarse, &mut scratch).unwrap();
+            assert!(error_mod90(got, deg) < 0.5, "{got} for {deg}");
+            assert_eq!(lines, 4);
+            for (k, offset) in sides.iter().enumerate() {
+                let (s, co) = (got + 90.0 * k as f32).to_radians().sin_cos();
+                let want = side / 2.0 - (3.0 * co - 2.0 * s);
+                let offset = offset.unwrap();
+                assert!(
+                    (offset - want).abs() < 0.3,
+                    "{deg}: side {k} at {offset}, not {want}"
+                );
             }
         }
     }

@@ -17,6 +17,11 @@ use super::instance::Instance;
 /// Disparity value of a pixel that stereo could not match.
 pub const INVALID_DISPARITY: u16 = u16::MAX;
 
+/// The steepest a cube's top face can be, degrees: the face whose normal is
+/// nearest the vertical is tilted at most arccos(1 / sqrt 3), when the cube
+/// stands on a corner. Depths on a steeper plane are a side face's.
+pub const MAX_TOP_FACE_TILT_DEG: f32 = 54.7;
+
 /// A borrowed disparity image of the rectified left view: row-major, one
 /// `u16` per pixel in 1/16 px, [`INVALID_DISPARITY`] where unknown.
 #[derive(Debug, Clone, Copy)]
@@ -171,6 +176,9 @@ pub enum DepthFlag {
     /// Too few of the valid depths agree with the face's depth
     /// ([`FusedFace::confidence`]).
     Spread { confidence: f32, required: f32 },
+    /// The depths lie on a surface steeper than any top face
+    /// ([`MAX_TOP_FACE_TILT_DEG`]): the mask shows mostly a side face.
+    Steep { tilt_deg: f32, limit_deg: f32 },
     /// The point map refused the face centre.
     CentreUnmapped,
 }
@@ -364,20 +372,29 @@ impl Fuser {
                 (z, inlier_count as f32 / valid_pixels as f32)
             }
         };
+        let tilt_deg = plane.n.z.abs().min(1.0).acos().to_degrees() as f32;
         // The mean is the ablation's baseline (bench plan): it is reported
         // as it is, to show what it does with spread depths.
-        if self.params.method != DepthMethod::Mean && confidence < self.params.min_confidence {
-            return Ok(FaceDepth::Flagged(DepthFlag::Spread {
-                confidence,
-                required: self.params.min_confidence,
-            }));
+        if self.params.method != DepthMethod::Mean {
+            if confidence < self.params.min_confidence {
+                return Ok(FaceDepth::Flagged(DepthFlag::Spread {
+                    confidence,
+                    required: self.params.min_confidence,
+                }));
+            }
+            if tilt_deg > MAX_TOP_FACE_TILT_DEG {
+                return Ok(FaceDepth::Flagged(DepthFlag::Steep {
+                    tilt_deg,
+                    limit_deg: MAX_TOP_FACE_TILT_DEG,
+                }));
+            }
         }
         Ok(FaceDepth::Fused(FusedFace {
             z_mm: z as f32,
             centre_mm: [centre[0], centre[1]],
             centre_px,
             centre_disp16,
-            tilt_deg: plane.n.z.abs().min(1.0).acos().to_degrees() as f32,
+            tilt_deg,
             valid_pixels,
             mask_pixels,
             confidence,
@@ -807,6 +824,31 @@ pub(crate) mod tests {
             fuse(DepthMethod::Mode, &disp, &inst),
             FaceDepth::Fused(_)
         ));
+    }
+
+    /// A mask over a side face and a strip of the top face beside it: the
+    /// side's depths, on a plane tilted about 70 degrees, are most of the
+    /// mask; the strip's 40 % make the mode (not spread), but no top face
+    /// is that steep, so the depth is flagged.
+    #[test]
+    fn depths_on_a_side_face_are_flagged_not_guessed() {
+        let cam = DownCamera::standard();
+        let inst = square_instance(560, 460, 40);
+        let side = |u: u32, _| match u < 576 {
+            true => 10.0,
+            false => 10.0 + (u - 576) as f32 * 0.7,
+        };
+        let disp = disparity(&cam, side, |_, _| 0.0, |_, _| false);
+        match fuse(DepthMethod::Mode, &disp, &inst) {
+            FaceDepth::Flagged(DepthFlag::Steep {
+                tilt_deg,
+                limit_deg,
+            }) => assert!(
+                tilt_deg > 60.0 && limit_deg == MAX_TOP_FACE_TILT_DEG,
+                "{tilt_deg}"
+            ),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
