@@ -37,7 +37,7 @@
 //! 1600 random held-out scenes this took the measured faces' xy error from
 //! 0.08 to 0.01 mm at the mean (docs/plan-bench.md, 2026-12-17 session 7).
 
-use crate::vision::angle::EdgeAngle;
+use crate::vision::angle::{EdgeAngle, MIN_LINES};
 use crate::vision::fuse::{DisparityView, FusedFace, PointMap, INVALID_DISPARITY};
 use crate::vision::instance::Mask;
 use crate::vision::layers::MeasuredSize;
@@ -371,9 +371,16 @@ impl FaceExtent {
             a.core = profile.core(a.lo, a.hi, px_mm / 2.0);
         }
         // Each side line of the image, through its point nearest the mask
-        // centroid, on the axis its normal runs along.
+        // centroid, on the axis its normal runs along. Only where at least
+        // [`MIN_LINES`] sides agree on the angle: a line alone sets both the
+        // angle and the border, and nothing confirms either (on a partly
+        // hidden face it may be the occluder's edge, at the occluder's angle).
         let [cu, cv] = lines.edge[0];
+        let confirmed = lines.lines.is_some_and(|n| n >= MIN_LINES);
         for (side, offset) in lines.sides_px.iter().enumerate() {
+            if !confirmed {
+                break;
+            }
             let Some(offset) = *offset else { continue };
             let (s, c) = (lines.deg + 90.0 * side as f32).to_radians().sin_cos();
             let (du, dv) = (cu + offset * c - u0, cv + offset * s - v0);
@@ -701,18 +708,33 @@ mod tests {
 
     /// Lines that are not the face's borders: a lower line 2 mm beyond the
     /// face (a neighbour's edge: the pair is an edge and 2 mm apart), and
-    /// an upper line alone 2 mm inside the mask (a black line). Both are
-    /// left out: the centre is the extent's, as without lines.
+    /// an upper line alone 2 mm inside the mask (a black line; the right
+    /// side's line confirms the angle). Either would move the centre by a
+    /// millimetre; both are left out, and the extent centres the square.
     #[test]
     fn side_lines_off_the_face_borders_are_left_out() {
         let none = |_: u32, _: u32| false;
         let bare = |_: u32, _: u32| None;
-        let (plain, _) = centre_with_lines(none, none, bare, [None; 4], 10.5);
         let neighbour = [None, Some(LOWER + 8.0), None, Some(UPPER)];
-        let (got, _) = centre_with_lines(none, none, bare, neighbour, 10.5);
-        assert_eq!(got, plain);
-        let black_line = [None, None, None, Some(UPPER + 8.0)];
-        let (got, _) = centre_with_lines(none, none, bare, black_line, 10.5);
+        let black_line = [Some(RIGHT), None, None, Some(UPPER + 8.0)];
+        for borders in [neighbour, black_line] {
+            let (got, want) = centre_with_lines(none, none, bare, borders, 10.5);
+            assert!(
+                distance(got, want) < 0.05,
+                "{borders:?}: {got:?} for {want:?}"
+            );
+        }
+    }
+
+    /// A line alone both sets the angle and would set the border: nothing
+    /// confirms it (on a partly hidden face it may be the occluder's edge).
+    /// It is left out.
+    #[test]
+    fn a_lone_unconfirmed_line_is_left_out() {
+        let none = |_: u32, _: u32| false;
+        let lost = |_: u32, v: u32| (v > 500).then_some(Z_MM);
+        let (plain, _) = centre_with_lines(none, none, lost, [None; 4], 10.5);
+        let (got, _) = centre_with_lines(none, none, lost, [None, None, None, Some(UPPER)], 10.5);
         assert_eq!(got, plain);
     }
 }
