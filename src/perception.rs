@@ -413,6 +413,11 @@ impl Perception {
         }
     }
 
+    /// The left camera's rectification (rectified pixel to raw pixel).
+    pub fn left_remap(&self) -> &RemapTable {
+        &self.maps.0
+    }
+
     /// The last frame's rectified left image (what masks and corners refer to).
     pub fn rectified_left(&self) -> &[u8] {
         &self.rect_left

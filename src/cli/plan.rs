@@ -21,7 +21,9 @@ use crate::plan::{overlay, table, Plan, Planner};
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
 use crate::vision::fuse::{DepthMethod, DisparityView};
+use crate::vision::instance::Instance;
 use crate::vision::layers::layer_of;
+use crate::vision::rectify::RemapTable;
 
 /// The shipped model, relative to the repository root.
 const DEFAULT_MODEL: &str = "models/segment.onnx";
@@ -200,6 +202,9 @@ pub struct Found {
     /// The plan trusts the row's angle and centre ([`select::doubt`]);
     /// false for the stereo-alone baseline.
     pub centre_measured: bool,
+    /// The cube whose top-face pixels most of the row's mask shows (twin
+    /// truth); `None` without a mask or where it shows none.
+    pub covers: Option<u32>,
 }
 
 /// One detection matched to a truth face.
@@ -244,8 +249,9 @@ impl SceneScore {
     }
 }
 
-/// Greedy nearest matching in 3-D: closest pairs first, each side once,
-/// only within half the cube's edge.
+/// Greedy nearest matching: closest pairs first, each side once, only
+/// within half the cube's edge; first in 3-D, then in xy for what is left
+/// (a detection only with the face its mask shows).
 fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) -> SceneScore {
     let mut pairs = Vec::new();
     for (i, t) in truth.iter().enumerate() {
@@ -260,9 +266,27 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         }
     }
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // A second round pairs a detection with the face its mask shows, within
+    // half an edge in xy alone: a face found at a wrong depth then counts as
+    // a depth error (and a wrong layer, if it is that far off), not as a
+    // false detection. A second piece of a face already paired, or a mask
+    // mostly over another face, stays unpaired.
+    let mut flat = Vec::new();
+    for (i, t) in truth.iter().enumerate() {
+        for (j, f) in found.iter().enumerate() {
+            if f.covers != Some(t.id) {
+                continue;
+            }
+            let d = (t.centre_mm[0] - f.centre_mm[0]).hypot(t.centre_mm[1] - f.centre_mm[1]);
+            if d <= t.edge_mm / 2.0 {
+                flat.push((d, i, j));
+            }
+        }
+    }
+    flat.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (mut t_used, mut f_used) = (vec![false; truth.len()], vec![false; found.len()]);
     let mut matches = Vec::new();
-    for (_, i, j) in pairs {
+    for (_, i, j) in pairs.into_iter().chain(flat) {
         if !t_used[i] && !f_used[j] {
             t_used[i] = true;
             f_used[j] = true;
@@ -285,8 +309,8 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
     }
 }
 
-/// The plan's fused rows.
-fn plan_faces(plan: &Plan) -> Vec<Found> {
+/// The plan's fused rows; `covers` per row ([`Found::covers`]).
+fn plan_faces(plan: &Plan, covers: &[Option<u32>]) -> Vec<Found> {
     plan.rows
         .iter()
         .enumerate()
@@ -298,6 +322,7 @@ fn plan_faces(plan: &Plan) -> Vec<Found> {
                 layer: r.layer?,
                 angle_deg: r.angle_deg,
                 centre_measured: r.visible.is_some() && select::doubt(r).is_none(),
+                covers: covers.get(i).copied().flatten(),
             })
         })
         .collect()
@@ -384,6 +409,7 @@ fn stereo_faces(
             layer: layer_of(z, edge_mm),
             angle_deg: None,
             centre_measured: false,
+            covers: None,
         });
     }
     faces
@@ -481,9 +507,30 @@ impl Evaluator {
             })
             .collect();
         let started = Instant::now();
-        let plan = self.perception.perceive(&pair.left, &pair.right)?;
+        self.perception.perceive(&pair.left, &pair.right)?;
         let capture_to_plan = started.elapsed();
-        let chain = match_faces(&truth, &plan_faces(plan), picked_row(plan));
+        let plan = self.perception.plan();
+        let covers = covered_faces(
+            self.perception.instances(),
+            self.perception.left_remap(),
+            &pair.truth.top_face,
+        );
+        let chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
+        if std::env::var_os("PICKCELL_DUMP").is_some() {
+            for m in &chain.matches {
+                let Some(r) = m.row.map(|r| &plan.rows[r]) else {
+                    continue;
+                };
+                let Some(f) = r.face() else { continue };
+                println!(
+                    "DUMP dz {:.2} share {:.3} valid {} mask {} tilt {:.1} conf {:.2} vis {:.2} edge {:.0} measured {}",
+                    (m.centre_mm[2] - m.truth.centre_mm[2]).abs(),
+                    f.valid_pixels as f32 / f.mask_pixels as f32,
+                    f.valid_pixels, f.mask_pixels, f.tilt_deg, f.confidence,
+                    m.truth.visible_fraction, m.truth.edge_mm, m.centre_measured
+                );
+            }
+        }
         let (w, h) = self.perception.size();
         let image =
             GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
@@ -510,7 +557,11 @@ impl Evaluator {
                 self.perception.instances(),
                 &mut plan,
             )?;
-            scores.push(match_faces(&truth, &plan_faces(&plan), picked_row(&plan)));
+            scores.push(match_faces(
+                &truth,
+                &plan_faces(&plan, &covers),
+                picked_row(&plan),
+            ));
         }
         let ablation: [SceneScore; 4] = scores.try_into().expect("four variants");
         Ok(SceneResult {
@@ -520,6 +571,29 @@ impl Evaluator {
             ablation,
         })
     }
+}
+
+/// Per instance, the cube whose top-face pixels (`top_face`: ids in the
+/// raw left image, 0 for none) most of its rectified mask shows.
+fn covered_faces(instances: &[Instance], remap: &RemapTable, top_face: &[u16]) -> Vec<Option<u32>> {
+    let width = remap.width() as u32;
+    instances
+        .iter()
+        .map(|inst| {
+            let mut counts = std::collections::HashMap::<u16, usize>::new();
+            for (u, v) in inst.mask.pixels() {
+                let raw = remap.nearest_source((v * width + u) as usize);
+                match raw.and_then(|i| top_face.get(i)) {
+                    Some(&id) if id != 0 => *counts.entry(id).or_default() += 1,
+                    _ => {}
+                }
+            }
+            counts
+                .into_iter()
+                .max_by_key(|&(id, n)| (n, std::cmp::Reverse(id)))
+                .map(|(id, _)| u32::from(id))
+        })
+        .collect()
 }
 
 /// Area in the left image (px) of the whole top face of `cube`, hidden
@@ -918,4 +992,79 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
         print_set(name, &chain, &ablation);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth(id: u32, centre_mm: [f32; 3]) -> TruthFace {
+        TruthFace {
+            id,
+            edge_mm: 10.0,
+            centre_mm,
+            layer: (centre_mm[2] / 10.0).round() as u32,
+            yaw_deg: 0.0,
+            visible_fraction: 1.0,
+        }
+    }
+
+    fn found(row: usize, centre_mm: [f32; 3]) -> Found {
+        Found {
+            row: Some(row),
+            centre_mm,
+            layer: (centre_mm[2] / 10.0).round() as u32,
+            angle_deg: None,
+            centre_measured: true,
+            covers: None,
+        }
+    }
+
+    fn showing(id: u32, f: Found) -> Found {
+        Found {
+            covers: Some(id),
+            ..f
+        }
+    }
+
+    #[test]
+    fn a_face_found_at_a_wrong_depth_is_a_depth_error_not_a_false_detection() {
+        let faces = [truth(1, [0.0, 0.0, 10.0]), truth(2, [30.0, 0.0, 20.0])];
+        // Row 0 is cube 1 seen 6 mm too high: more than half an edge off in
+        // 3-D. Row 1 is cube 2 where it is.
+        let rows = [
+            showing(1, found(0, [0.2, 0.0, 16.0])),
+            showing(2, found(1, [30.0, 0.1, 20.0])),
+        ];
+        let score = match_faces(&faces, &rows, None);
+        assert_eq!(score.matches.len(), 2);
+        let wrong = score.matches.iter().find(|m| m.row == Some(0)).unwrap();
+        assert_eq!(wrong.truth.id, 1);
+        assert!((wrong.centre_mm[2] - wrong.truth.centre_mm[2] - 6.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_3d_round_pairs_a_stacked_cube_before_the_xy_round() {
+        // Cube 2 sits on cube 1, offset so that both top faces show and
+        // their centres are within half an edge in xy. Only cube 2 is
+        // found, nearer cube 1's centre in xy.
+        let faces = [truth(1, [0.0, 0.0, 10.0]), truth(2, [4.0, 0.0, 20.0])];
+        let score = match_faces(&faces, &[found(0, [1.5, 0.0, 20.0])], None);
+        assert_eq!(score.matches.len(), 1);
+        assert_eq!(score.matches[0].truth.id, 2);
+    }
+
+    #[test]
+    fn a_second_piece_of_a_found_face_stays_a_false_detection() {
+        // Cube 2 on cube 1, and cube 2's mask split in two pieces that both
+        // report its centre: the second piece is not cube 1 at a wrong depth.
+        let faces = [truth(1, [0.0, 0.0, 10.0]), truth(2, [4.0, 0.0, 20.0])];
+        let rows = [
+            showing(2, found(0, [4.0, 0.0, 20.0])),
+            showing(2, found(1, [4.1, 0.0, 20.0])),
+        ];
+        let score = match_faces(&faces, &rows, None);
+        assert_eq!(score.matches.len(), 1);
+        assert_eq!(score.matches[0].truth.id, 2);
+    }
 }

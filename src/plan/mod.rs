@@ -15,7 +15,7 @@ pub mod table;
 use crate::vision::angle::{self, AngleFailure, AngleParams, AngleScratch, EdgeAngle};
 use crate::vision::corners::{self, Corner, CornerError, GrayView, Harris, HarrisParams};
 use crate::vision::fuse::{
-    DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
+    DepthFlag, DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
 };
 use crate::vision::instance::{CubeClass, Instance, Mask};
 use crate::vision::layers::{classify_edge, layer_of};
@@ -194,8 +194,29 @@ impl Planner {
             .iter()
             .copied()
             .fold(CubeClass::Edge10.edge_mm(), f32::max);
+        // A top face lies at least half an edge above the stage (a cube
+        // lying on it, tilted as far as a top face can be); lower, the
+        // mask's depths are a neighbour's or the floor's. The smallest
+        // configured workpiece decides (of the classes, where none is), as
+        // the face's own size is not known yet.
+        let least_mm = self
+            .params
+            .edges_mm
+            .iter()
+            .copied()
+            .reduce(f32::min)
+            .unwrap_or(CubeClass::Edge5.edge_mm())
+            / 2.0;
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
             let mut depth = self.fuser.fuse(inst, disparity, map)?;
+            if let FaceDepth::Fused(face) = depth {
+                if face.z_mm < least_mm {
+                    depth = FaceDepth::Flagged(DepthFlag::BelowTopFaces {
+                        z_mm: face.z_mm,
+                        min_mm: least_mm,
+                    });
+                }
+            }
             let face = match &depth {
                 FaceDepth::Fused(face) => Some(*face),
                 FaceDepth::Flagged(_) => None,
@@ -578,5 +599,32 @@ pub(crate) mod tests {
             "c:1 or cc:1"
         );
         assert!(matches!(plan.choice, Choice::None(_)), "{:?}", plan.choice);
+    }
+
+    /// A mask whose depths are the stage's (a sliver whose own depths the
+    /// matcher lost to the floor): no top face lies there.
+    #[test]
+    fn a_face_at_the_stage_height_is_flagged_not_layer_0() {
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        let plan = run(
+            &[
+                (600.0, 500.0, 40.0, 0.0, 10.0),
+                (800.0, 500.0, 40.0, 0.0, 4.0),
+            ],
+            params,
+        );
+        assert_eq!(plan.rows[0].layer, Some(1));
+        assert_eq!(plan.rows[1].layer, None);
+        let Status::Unpickable(why) = plan.rows[1].status else {
+            panic!("{:?}", plan.rows[1].status);
+        };
+        assert_eq!(
+            why.to_string(),
+            "not the face's depth: 4.0 mm above the stage, no top face under 5.0"
+        );
+        assert_eq!(plan.choice.picked(), Some(0));
     }
 }

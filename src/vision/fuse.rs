@@ -181,6 +181,10 @@ pub enum DepthFlag {
     Steep { tilt_deg: f32, limit_deg: f32 },
     /// The point map refused the face centre.
     CentreUnmapped,
+    /// The fused height is under half the workpiece's edge, where no top
+    /// face can be: the depths inside the mask are not the face's (set by
+    /// the plan, which knows the edge; see [`crate::vision::layers::layer_of`]).
+    BelowTopFaces { z_mm: f32, min_mm: f32 },
 }
 
 /// Outcome of fusing one instance.

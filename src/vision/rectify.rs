@@ -453,6 +453,19 @@ impl RemapTable {
         self.height
     }
 
+    /// The source pixel nearest to rectified pixel `i` (row-major index),
+    /// `None` where the source lies outside the image: for label images,
+    /// which cannot be interpolated.
+    pub fn nearest_source(&self, i: usize) -> Option<usize> {
+        let [x0, x1, y0, y1] = *self.weights.get(i)?;
+        if x0 == 0 && x1 == 0 {
+            return None;
+        }
+        let dx = usize::from(x1 > x0);
+        let dy = usize::from(y1 > y0);
+        Some(self.sources[i] as usize + dx + dy * self.width)
+    }
+
     /// Rectify one grey image into `dst` (0 where the source is outside).
     pub fn apply(&self, src: &[u8], dst: &mut [u8]) {
         let n = self.width * self.height;

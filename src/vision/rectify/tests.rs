@@ -202,6 +202,32 @@ fn the_remap_table_moves_a_dot_to_its_rectified_place() {
     );
 }
 
+#[test]
+fn the_nearest_source_of_a_rectified_point_is_its_raw_pixel() {
+    let (rig, _) = fixture_rig();
+    let rect = Rectification::new(&rig, -1.0).unwrap();
+    let (left_map, _) = rect.maps(&rig);
+    let w = rig.left.width as usize;
+    let p_left = rig
+        .cell_from_left
+        .inverse_transform_point(&Point3::new(12.0, -8.0, 3.0));
+    let raw = rig.left.project(&p_left).unwrap();
+    let (pl, _) = rect.project_left(&rig, &p_left).unwrap();
+    let i = pl.y.round() as usize * w + pl.x.round() as usize;
+    let src = left_map.nearest_source(i).unwrap();
+    // Rounding the rectified point moves its source by up to about a pixel.
+    let (sx, sy) = ((src % w) as f64, (src / w) as f64);
+    assert!(
+        (sx - raw.x).abs() <= 1.5 && (sy - raw.y).abs() <= 1.5,
+        "{sx} {sy} vs {raw}"
+    );
+    // A rectified pixel whose source lies outside the raw image has none.
+    let outside = (0..w * rig.left.height as usize).find(|&i| left_map.weights[i] == [0; 4]);
+    if let Some(i) = outside {
+        assert_eq!(left_map.nearest_source(i), None);
+    }
+}
+
 /// A `w` x `h` camera without distortion, principal point at the centre.
 fn plain_camera(w: u32, h: u32, f: f64) -> Camera {
     Camera {
