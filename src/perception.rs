@@ -148,6 +148,7 @@ impl PerceptionSettings {
                     bin_width_mm: config.fusion.bin_width_mm as f32,
                     min_valid_pixels: config.fusion.min_valid_pixels as usize,
                     min_confidence: config.fusion.min_confidence as f32,
+                    border_margin_px: border_margin_px(config.stereo.resolution),
                     ..FuseParams::default()
                 },
                 tool,
@@ -158,6 +159,18 @@ impl PerceptionSettings {
             },
         }
     }
+}
+
+/// The census window's half width and height in full-resolution pixels:
+/// how far the matcher reaches across a mask's border
+/// ([`FuseParams::border_margin_px`]).
+fn border_margin_px(resolution: StereoResolution) -> [u32; 2] {
+    use crate::vision::stereo::census::{HALF_H, HALF_W};
+    let scale = match resolution {
+        StereoResolution::Full => 1,
+        StereoResolution::Half => 2,
+    };
+    [HALF_W * scale, HALF_H * scale].map(|m| m as u32)
 }
 
 /// The cell-frame geometry of the rectified left image.

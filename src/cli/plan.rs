@@ -516,21 +516,6 @@ impl Evaluator {
             &pair.truth.top_face,
         );
         let chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
-        if std::env::var_os("PICKCELL_DUMP").is_some() {
-            for m in &chain.matches {
-                let Some(r) = m.row.map(|r| &plan.rows[r]) else {
-                    continue;
-                };
-                let Some(f) = r.face() else { continue };
-                println!(
-                    "DUMP dz {:.2} share {:.3} valid {} mask {} tilt {:.1} conf {:.2} vis {:.2} edge {:.0} measured {}",
-                    (m.centre_mm[2] - m.truth.centre_mm[2]).abs(),
-                    f.valid_pixels as f32 / f.mask_pixels as f32,
-                    f.valid_pixels, f.mask_pixels, f.tilt_deg, f.confidence,
-                    m.truth.visible_fraction, m.truth.edge_mm, m.centre_measured
-                );
-            }
-        }
         let (w, h) = self.perception.size();
         let image =
             GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
@@ -959,7 +944,8 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                     let t = &m.truth;
                     let dxy = m.xy_error_mm();
                     let da = m.angle_error_deg();
-                    if m.layer != t.layer || dxy > 0.5 || da.is_some_and(|a| a > 3.0) {
+                    let dz = (m.centre_mm[2] - t.centre_mm[2]).abs();
+                    if m.layer != t.layer || dz > 1.0 || dxy > 0.5 || da.is_some_and(|a| a > 3.0) {
                         println!(
                             "  cube {} (edge {:.0}, layer {}, top {:.1},{:.1},{:.1}, yaw {:.1}, visible {:.2}): row {:?} layer {} at {:.1},{:.1},{:.1}, angle {:?}, dxy {dxy:.2}{}",
                             t.id, t.edge_mm, t.layer, t.centre_mm[0], t.centre_mm[1], t.centre_mm[2],

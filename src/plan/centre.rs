@@ -34,8 +34,9 @@
 //! also completes a partly hidden face or one the segmentation found only in
 //! part. The mask's extent decides only where the lines do not (no line,
 //! a pair not an edge apart, a lone line away from the mask's border). On
-//! 1600 random held-out scenes this took the measured faces' xy error from
-//! 0.08 to 0.01 mm at the mean (docs/plan-bench.md, 2026-12-17 session 7).
+//! 200 random held-out scenes per seed this took the measured faces' xy
+//! error from 0.08 to 0.01 mm at the mean, and the 95th percentile from
+//! 0.16-0.18 to 0.02-0.03 mm (docs/plan-bench.md, 2026-12-17 session 7).
 
 use crate::vision::angle::{EdgeAngle, MIN_LINES};
 use crate::vision::fuse::{DisparityView, FusedFace, PointMap, INVALID_DISPARITY};

@@ -74,6 +74,14 @@ impl fmt::Display for Why {
                 f,
                 "not a top face: depths on a plane tilted {tilt_deg:.0} deg, a top face at most {limit_deg:.0}"
             ),
+            Why::NoDepth(DepthFlag::OnlyNearBorder {
+                inside,
+                required,
+                margin_px: [mx, my],
+            }) => write!(
+                f,
+                "too little depth: {inside} at the face's height {mx} x {my} px inside the mask's border, {required} needed"
+            ),
             Why::NoDepth(DepthFlag::BelowTopFaces { z_mm, min_mm }) => write!(
                 f,
                 "not the face's depth: {z_mm:.1} mm above the stage, no top face under {min_mm:.1}"

@@ -94,6 +94,12 @@ pub struct FuseParams {
     /// its depths are spread over several heights (a mask over a side face
     /// or two surfaces), so the mode is one guess among several.
     pub min_confidence: f32,
+    /// The matcher's reach across a mask's border, px, along the rows and
+    /// along the columns: its census window compares pixels this far apart,
+    /// so a depth this close to the mask's border can be a neighbour's,
+    /// smeared over it. A face needs `min_valid_pixels` depths at its height
+    /// further inside than this (mode and plane); 0 counts every depth.
+    pub border_margin_px: [u32; 2],
     /// Depths outside `[lo, hi]` mm above the stage are not physical for the
     /// bin and are treated as invalid (stereo blunders).
     pub z_range_mm: [f32; 2],
@@ -110,6 +116,7 @@ impl Default for FuseParams {
             bin_width_mm: 0.5,
             min_valid_pixels: 30,
             min_confidence: 0.3,
+            border_margin_px: [0, 0],
             z_range_mm: [-5.0, 150.0],
             plane_inlier_mm: 0.5,
             plane_trials: 64,
@@ -179,6 +186,15 @@ pub enum DepthFlag {
     /// The depths lie on a surface steeper than any top face
     /// ([`MAX_TOP_FACE_TILT_DEG`]): the mask shows mostly a side face.
     Steep { tilt_deg: f32, limit_deg: f32 },
+    /// Too few of the depths at the face's height lie further inside the
+    /// mask than [`FuseParams::border_margin_px`]: the rest can be a taller
+    /// neighbour's, which the matcher smears over the border of a face that
+    /// shows only a sliver.
+    OnlyNearBorder {
+        inside: usize,
+        required: usize,
+        margin_px: [u32; 2],
+    },
     /// The point map refused the face centre.
     CentreUnmapped,
     /// The fused height is under half the workpiece's edge, where no top
@@ -200,6 +216,8 @@ struct Sample {
     v: f32,
     disp: f32,
     p: [f32; 3],
+    /// Further than [`FuseParams::border_margin_px`] inside the mask.
+    inside: bool,
 }
 
 /// A plane `n . p = d` with unit normal `n` pointing up.
@@ -323,7 +341,12 @@ impl Fuser {
         let [lo, hi] = self.params.z_range_mm;
         self.samples.clear();
         let mut mask_pixels = 0;
-        for (u, v) in instance.mask.pixels() {
+        let [mx, my] = self.params.border_margin_px;
+        let mask = &instance.mask;
+        let rows = mask.spans().iter();
+        for (u, v, row_inside) in rows
+            .flat_map(|s| (s.x0..s.x1).map(move |x| (x, s.y, (x - s.x0).min(s.x1 - 1 - x) >= mx)))
+        {
             let d = disparity.get(u, v).ok_or(FuseError::MaskOutsideImage {
                 id: instance.id,
                 width: disparity.width(),
@@ -333,10 +356,19 @@ impl Fuser {
             if d == INVALID_DISPARITY {
                 continue;
             }
-            let (u, v) = (u as f32, v as f32);
-            if let Some(p) = map.point(u, v, d).filter(|p| p[2] >= lo && p[2] <= hi) {
+            let (uf, vf) = (u as f32, v as f32);
+            if let Some(p) = map.point(uf, vf, d).filter(|p| p[2] >= lo && p[2] <= hi) {
                 let disp = f32::from(d);
-                self.samples.push(Sample { u, v, disp, p });
+                let inside = row_inside
+                    && (my == 0 || v >= my && mask.contains(u, v - my) && mask.contains(u, v + my));
+                let (u, v) = (uf, vf);
+                self.samples.push(Sample {
+                    u,
+                    v,
+                    disp,
+                    p,
+                    inside,
+                });
             }
         }
         let valid_pixels = self.samples.len();
@@ -384,6 +416,18 @@ impl Fuser {
                 return Ok(FaceDepth::Flagged(DepthFlag::Spread {
                     confidence,
                     required: self.params.min_confidence,
+                }));
+            }
+            let inside = self
+                .samples
+                .iter()
+                .filter(|s| s.inside && (f64::from(s.p[2]) - z).abs() <= half)
+                .count();
+            if inside < self.params.min_valid_pixels {
+                return Ok(FaceDepth::Flagged(DepthFlag::OnlyNearBorder {
+                    inside,
+                    required: self.params.min_valid_pixels,
+                    margin_px: self.params.border_margin_px,
                 }));
             }
             if tilt_deg > MAX_TOP_FACE_TILT_DEG {
@@ -617,11 +661,15 @@ pub(crate) mod tests {
     }
 
     fn square_instance(x0: u32, y0: u32, side: u32) -> Instance {
+        rect_instance(x0, y0, side, side)
+    }
+
+    fn rect_instance(x0: u32, y0: u32, width: u32, height: u32) -> Instance {
         let bbox = BBox {
             x0,
             y0,
-            x1: x0 + side,
-            y1: y0 + side,
+            x1: x0 + width,
+            y1: y0 + height,
         };
         Instance {
             id: 1,
@@ -659,12 +707,16 @@ pub(crate) mod tests {
     }
 
     fn fuse(method: DepthMethod, disp: &[u16], inst: &Instance) -> FaceDepth {
-        let cam = DownCamera::standard();
-        let view = DisparityView::new(1280, 1024, disp).unwrap();
         let params = FuseParams {
             method,
             ..FuseParams::default()
         };
+        fuse_with(params, disp, inst)
+    }
+
+    fn fuse_with(params: FuseParams, disp: &[u16], inst: &Instance) -> FaceDepth {
+        let cam = DownCamera::standard();
+        let view = DisparityView::new(1280, 1024, disp).unwrap();
         Fuser::new(params).unwrap().fuse(inst, &view, &cam).unwrap()
     }
 
@@ -834,6 +886,32 @@ pub(crate) mod tests {
     /// side's depths, on a plane tilted about 70 degrees, are most of the
     /// mask; the strip's 40 % make the mode (not spread), but no top face
     /// is that steep, so the depth is flagged.
+    #[test]
+    fn a_sliver_with_only_smeared_depths_is_flagged_not_guessed() {
+        // A lower face shows a 12 px sliver beside a taller neighbour. Its
+        // own depths are lost; the matcher smeared the neighbour's height
+        // (20 mm) 6 px over the border into it.
+        let params = FuseParams {
+            border_margin_px: [8, 6],
+            ..FuseParams::default()
+        };
+        let sliver = rect_instance(560, 460, 12, 60);
+        let cam = DownCamera::standard();
+        let disp = disparity(&cam, |_, _| 20.0, |_, _| 0.0, |u, _| u < 566);
+        assert_eq!(
+            fuse_with(params.clone(), &disp, &sliver),
+            FaceDepth::Flagged(DepthFlag::OnlyNearBorder {
+                inside: 0,
+                required: 30,
+                margin_px: [8, 6]
+            })
+        );
+        // A whole face keeps its depth under the same margin.
+        let face = square_instance(560, 460, 40);
+        let z = fused(fuse_with(params, &disp, &face)).z_mm;
+        assert!((z - 20.0).abs() < 0.1, "{z}");
+    }
+
     #[test]
     fn depths_on_a_side_face_are_flagged_not_guessed() {
         let cam = DownCamera::standard();
