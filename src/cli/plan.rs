@@ -1033,9 +1033,11 @@ mod tests {
     fn the_3d_round_pairs_a_stacked_cube_before_the_xy_round() {
         // Cube 2 sits on cube 1, offset so that both top faces show and
         // their centres are within half an edge in xy. Only cube 2 is
-        // found, nearer cube 1's centre in xy.
+        // found, nearer cube 1's centre in xy, its mask spilling over more
+        // of cube 1 than it shows of cube 2.
         let faces = [truth(1, [0.0, 0.0, 10.0]), truth(2, [4.0, 0.0, 20.0])];
-        let score = match_faces(&faces, &[found(0, [1.5, 0.0, 20.0])], None);
+        let row = showing(1, found(0, [1.5, 0.0, 20.0]));
+        let score = match_faces(&faces, &[row], None);
         assert_eq!(score.matches.len(), 1);
         assert_eq!(score.matches[0].truth.id, 2);
     }
