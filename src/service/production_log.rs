@@ -216,14 +216,12 @@ fn parse_line(line: &[u8], expected_seq: u64) -> Result<Record, String> {
 mod tests {
     use super::*;
 
-    fn temp_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!(
-            "pickcell-production-log-{name}-{}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
+    /// A fresh directory, removed with everything in it when dropped.
+    fn temp_dir(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("pickcell-production-log-{name}-"))
+            .tempdir()
+            .unwrap()
     }
 
     fn pick(x: f64) -> Record {
@@ -261,7 +259,8 @@ mod tests {
 
     #[test]
     fn counts_are_rebuilt_on_open() {
-        let dir = temp_dir("rebuild");
+        let tmp = temp_dir("rebuild");
+        let dir = tmp.path();
         write_three(&dir);
         let (log, totals) = ProductionLog::open(&dir).unwrap();
         assert_eq!(totals, THREE);
@@ -270,7 +269,8 @@ mod tests {
 
     #[test]
     fn a_torn_last_line_at_every_length_is_truncated_and_not_counted() {
-        let dir = temp_dir("torn");
+        let tmp = temp_dir("torn");
+        let dir = tmp.path();
         let committed = write_three(&dir);
         let path = dir.join(FILE_NAME);
         let full = {
@@ -296,7 +296,8 @@ mod tests {
 
     #[test]
     fn a_zero_filled_tail_after_a_power_cut_is_truncated() {
-        let dir = temp_dir("zeros");
+        let tmp = temp_dir("zeros");
+        let dir = tmp.path();
         let committed = write_three(&dir);
         let path = dir.join(FILE_NAME);
         let mut bytes = std::fs::read(&path).unwrap();
@@ -310,7 +311,8 @@ mod tests {
 
     #[test]
     fn a_damaged_line_before_the_last_is_refused_not_dropped() {
-        let dir = temp_dir("damaged");
+        let tmp = temp_dir("damaged");
+        let dir = tmp.path();
         write_three(&dir);
         let path = dir.join(FILE_NAME);
         let mut text = std::fs::read_to_string(&path).unwrap();
@@ -324,7 +326,8 @@ mod tests {
 
     #[test]
     fn a_repeated_sequence_number_is_refused() {
-        let dir = temp_dir("repeat");
+        let tmp = temp_dir("repeat");
+        let dir = tmp.path();
         write_three(&dir);
         let path = dir.join(FILE_NAME);
         let text = std::fs::read_to_string(&path).unwrap();
@@ -336,7 +339,8 @@ mod tests {
 
     #[test]
     fn a_second_opener_is_refused() {
-        let dir = temp_dir("locked");
+        let tmp = temp_dir("locked");
+        let dir = tmp.path();
         let (_log, _) = ProductionLog::open(&dir).unwrap();
         let err = ProductionLog::open(&dir).unwrap_err();
         assert!(matches!(err, LogError::Locked { .. }), "{err}");
