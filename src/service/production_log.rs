@@ -261,8 +261,8 @@ mod tests {
     fn counts_are_rebuilt_on_open() {
         let tmp = temp_dir("rebuild");
         let dir = tmp.path();
-        write_three(&dir);
-        let (log, totals) = ProductionLog::open(&dir).unwrap();
+        write_three(dir);
+        let (log, totals) = ProductionLog::open(dir).unwrap();
         assert_eq!(totals, THREE);
         assert_eq!(log.totals(), THREE);
     }
@@ -271,10 +271,10 @@ mod tests {
     fn a_torn_last_line_at_every_length_is_truncated_and_not_counted() {
         let tmp = temp_dir("torn");
         let dir = tmp.path();
-        let committed = write_three(&dir);
+        let committed = write_three(dir);
         let path = dir.join(FILE_NAME);
         let full = {
-            let (mut log, _) = ProductionLog::open(&dir).unwrap();
+            let (mut log, _) = ProductionLog::open(dir).unwrap();
             log.append(pick(190.0)).unwrap();
             std::fs::read(&path).unwrap()
         };
@@ -282,13 +282,13 @@ mod tests {
         // could leave; none of them may count, and none may survive.
         for cut in committed as usize..full.len() {
             std::fs::write(&path, &full[..cut]).unwrap();
-            let (mut log, totals) = ProductionLog::open(&dir).unwrap();
+            let (mut log, totals) = ProductionLog::open(dir).unwrap();
             assert_eq!(totals, THREE, "cut at byte {cut}");
             assert_eq!(std::fs::metadata(&path).unwrap().len(), committed);
             // The next record follows on cleanly with the next number.
             log.append(pick(180.0)).unwrap();
             drop(log);
-            let (_, totals) = ProductionLog::open(&dir).unwrap();
+            let (_, totals) = ProductionLog::open(dir).unwrap();
             assert_eq!(totals.picks, 2);
             assert_eq!(totals.last_seq, 4);
         }
@@ -298,13 +298,13 @@ mod tests {
     fn a_zero_filled_tail_after_a_power_cut_is_truncated() {
         let tmp = temp_dir("zeros");
         let dir = tmp.path();
-        let committed = write_three(&dir);
+        let committed = write_three(dir);
         let path = dir.join(FILE_NAME);
         let mut bytes = std::fs::read(&path).unwrap();
         bytes.extend_from_slice(&[0; 100]);
         bytes.push(b'\n');
         std::fs::write(&path, &bytes).unwrap();
-        let (_, totals) = ProductionLog::open(&dir).unwrap();
+        let (_, totals) = ProductionLog::open(dir).unwrap();
         assert_eq!(totals, THREE);
         assert_eq!(std::fs::metadata(&path).unwrap().len(), committed);
     }
@@ -313,13 +313,13 @@ mod tests {
     fn a_damaged_line_before_the_last_is_refused_not_dropped() {
         let tmp = temp_dir("damaged");
         let dir = tmp.path();
-        write_three(&dir);
+        write_three(dir);
         let path = dir.join(FILE_NAME);
         let mut text = std::fs::read_to_string(&path).unwrap();
         let second = text.find('\n').unwrap() + 1;
         text.replace_range(second + 2..second + 3, "9");
         std::fs::write(&path, &text).unwrap();
-        let err = ProductionLog::open(&dir).unwrap_err().to_string();
+        let err = ProductionLog::open(dir).unwrap_err().to_string();
         assert!(err.contains("production.log:2 (byte"), "{err}");
         assert!(err.contains("damaged record: checksum"), "{err}");
     }
@@ -328,12 +328,12 @@ mod tests {
     fn a_repeated_sequence_number_is_refused() {
         let tmp = temp_dir("repeat");
         let dir = tmp.path();
-        write_three(&dir);
+        write_three(dir);
         let path = dir.join(FILE_NAME);
         let text = std::fs::read_to_string(&path).unwrap();
         let first = text.lines().next().unwrap();
         std::fs::write(&path, format!("{first}\n{text}")).unwrap();
-        let err = ProductionLog::open(&dir).unwrap_err().to_string();
+        let err = ProductionLog::open(dir).unwrap_err().to_string();
         assert!(err.contains("sequence number Some(1), expected 2"), "{err}");
     }
 
@@ -341,8 +341,8 @@ mod tests {
     fn a_second_opener_is_refused() {
         let tmp = temp_dir("locked");
         let dir = tmp.path();
-        let (_log, _) = ProductionLog::open(&dir).unwrap();
-        let err = ProductionLog::open(&dir).unwrap_err();
+        let (_log, _) = ProductionLog::open(dir).unwrap();
+        let err = ProductionLog::open(dir).unwrap_err();
         assert!(matches!(err, LogError::Locked { .. }), "{err}");
     }
 }
