@@ -12,7 +12,7 @@
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
-use super::instance::Instance;
+use super::instance::{Instance, Mask, Span};
 
 /// Disparity value of a pixel that stereo could not match.
 pub const INVALID_DISPARITY: u16 = u16::MAX;
@@ -269,6 +269,15 @@ fn count_within(
     Some(count)
 }
 
+/// Whether pixel `x` of `span` (a run of `mask`) lies further inside the
+/// mask than `[mx, my]`: along its row from both ends of the run, and along
+/// its column (the mask holds the pixels `my` above and below).
+fn inside_border(mask: &Mask, span: &Span, x: u32, [mx, my]: [u32; 2]) -> bool {
+    let v = span.y;
+    (x - span.x0).min(span.x1 - 1 - x) >= mx
+        && (my == 0 || v >= my && mask.contains(x, v - my) && mask.contains(x, v + my))
+}
+
 fn to_v(p: [f32; 3]) -> Vector3<f64> {
     Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
 }
@@ -341,12 +350,14 @@ impl Fuser {
         let [lo, hi] = self.params.z_range_mm;
         self.samples.clear();
         let mut mask_pixels = 0;
-        let [mx, my] = self.params.border_margin_px;
         let mask = &instance.mask;
-        let rows = mask.spans().iter();
-        for (u, v, row_inside) in rows
-            .flat_map(|s| (s.x0..s.x1).map(move |x| (x, s.y, (x - s.x0).min(s.x1 - 1 - x) >= mx)))
+        let margin = self.params.border_margin_px;
+        for (span, u) in mask
+            .spans()
+            .iter()
+            .flat_map(|s| (s.x0..s.x1).map(move |x| (s, x)))
         {
+            let v = span.y;
             let d = disparity.get(u, v).ok_or(FuseError::MaskOutsideImage {
                 id: instance.id,
                 width: disparity.width(),
@@ -358,16 +369,12 @@ impl Fuser {
             }
             let (uf, vf) = (u as f32, v as f32);
             if let Some(p) = map.point(uf, vf, d).filter(|p| p[2] >= lo && p[2] <= hi) {
-                let disp = f32::from(d);
-                let inside = row_inside
-                    && (my == 0 || v >= my && mask.contains(u, v - my) && mask.contains(u, v + my));
-                let (u, v) = (uf, vf);
                 self.samples.push(Sample {
-                    u,
-                    v,
-                    disp,
+                    u: uf,
+                    v: vf,
+                    disp: f32::from(d),
                     p,
-                    inside,
+                    inside: inside_border(mask, span, u, margin),
                 });
             }
         }
