@@ -321,7 +321,7 @@ fn plan_faces(plan: &Plan, covers: &[Option<u32>]) -> Vec<Found> {
                 centre_mm: [f.centre_mm[0], f.centre_mm[1], f.z_mm],
                 layer: r.layer?,
                 angle_deg: r.angle_deg,
-                centre_measured: r.visible.is_some() && select::doubt(r).is_none(),
+                centre_measured: select::pose_measured(r),
                 covers: covers.get(i).copied().flatten(),
             })
         })
@@ -743,16 +743,23 @@ impl Summary {
         self.sum_z / self.matched.max(1) as f64
     }
 
+    /// Share of the matched faces whose pose (x, y, angle) the plan
+    /// reports ([`select::pose_measured`]).
+    pub fn pose_reported_percent(&self) -> f64 {
+        Self::share(self.xy_measured.len(), self.matched)
+    }
+
+    /// The xy and angle errors of the poses the plan reports.
     pub fn max_xy(&self) -> f32 {
-        Spread::of(&self.xy).max
+        Spread::of(&self.xy_measured).max
     }
 
     pub fn mean_xy(&self) -> f32 {
-        Spread::of(&self.xy).mean
+        Spread::of(&self.xy_measured).mean
     }
 
     pub fn max_angle(&self) -> f32 {
-        Spread::of(&self.angle).max
+        Spread::of(&self.angle_measured).max
     }
 
     fn el_al(&self) -> f64 {
@@ -769,14 +776,15 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         "## {name}: {} scenes, {} visible top faces",
         chain.scenes, chain.visible
     );
-    println!("| layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | max dxy mm | mean dxy mm | max angle err deg | recall % | precision % | capture-to-plan median / max ms |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | pose reported % | max dxy mm | mean dxy mm | max angle err deg | recall % | precision % | capture-to-plan median / max ms |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     println!(
-        "| {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} |",
+        "| {:.1} | {:.1} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} |",
         chain.layer_exact_percent(),
         chain.el_al(),
         chain.max_z,
         chain.mean_z(),
+        chain.pose_reported_percent(),
         chain.max_xy(),
         chain.mean_xy(),
         chain.max_angle(),
@@ -790,10 +798,14 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let visible = format!("visible >= {FULLY_VISIBLE}");
     for (what, xy, angle) in [
-        ("all matched", &chain.xy, &chain.angle),
+        (
+            "all matched (with the estimates the plan does not report)",
+            &chain.xy,
+            &chain.angle,
+        ),
         (visible.as_str(), &chain.xy_visible, &chain.angle_visible),
         (
-            "measured (whole face, angle from 2+ edges)",
+            "reported (measured: whole face, angle from 2+ edges)",
             &chain.xy_measured,
             &chain.angle_measured,
         ),
@@ -837,7 +849,7 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         stage(|t| t.plan)
     );
     println!();
-    println!("| ablation | layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | max dxy mm | recall % | precision % |");
+    println!("| ablation | layer exact % | EL/AL % | max |dz| mm | mean |dz| mm | max dxy mm (all matched) | recall % | precision % |");
     println!("|---|---|---|---|---|---|---|---|");
     for (variant, s) in VARIANTS.iter().zip(ablation) {
         println!(
@@ -846,7 +858,7 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
             s.el_al(),
             s.max_z,
             s.mean_z(),
-            s.max_xy(),
+            Spread::of(&s.xy).max,
             s.recall_percent(),
             s.precision_percent()
         );
@@ -951,14 +963,14 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                             t.id, t.edge_mm, t.layer, t.centre_mm[0], t.centre_mm[1], t.centre_mm[2],
                             t.yaw_deg, t.visible_fraction, m.row,
                             m.layer, m.centre_mm[0], m.centre_mm[1], m.centre_mm[2], m.angle_deg,
-                            if m.row.is_some() && m.row == result.chain.picked_row { " PICKED" } else { "" }
+                            if m.row.is_some() && m.row == result.chain.picked_row { " PICKED" } else if m.centre_measured { "" } else { " (pose not reported)" }
                         );
                     }
                 }
                 let mut one = Summary::default();
                 one.add(&result.chain);
                 println!(
-                    "{scene}: {}/{} found, layer {:.0} %, max dz {:.2} mm, max dxy {:.2} mm, max angle {:.1} deg, {:.1} ms",
+                    "{scene}: {}/{} found, layer {:.0} %, max dz {:.2} mm, reported poses: max dxy {:.2} mm, max angle {:.1} deg, {:.1} ms",
                     one.matched,
                     one.visible,
                     one.layer_exact_percent(),

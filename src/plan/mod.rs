@@ -10,6 +10,7 @@ pub mod centre;
 pub mod contacts;
 pub mod overlay;
 pub mod select;
+pub mod spill;
 pub mod table;
 
 use crate::vision::angle::{self, AngleFailure, AngleParams, AngleScratch, EdgeAngle};
@@ -131,6 +132,9 @@ pub struct Planner {
     /// The mask of the instance being planned, less its pixels off the face.
     face_mask: Mask,
     obstacles: Vec<Obstacle>,
+    spill: spill::SpillCheck,
+    /// The rows whose depths are another's, and whose.
+    spilled: Vec<(usize, u32)>,
 }
 
 impl Planner {
@@ -147,6 +151,8 @@ impl Planner {
             scratch: AngleScratch::default(),
             face_mask: Mask::new(),
             obstacles: Vec::new(),
+            spill: spill::SpillCheck::default(),
+            spilled: Vec::new(),
         })
     }
 
@@ -271,6 +277,23 @@ impl Planner {
                 // Set below, once every row's contacts are known.
                 status: Status::Pickable { free_ways: 0 },
             });
+        }
+        // Decided on every row before any is changed, so that the order of
+        // the rows does not matter.
+        self.spilled.clear();
+        let smear_px = self.params.fuse.border_margin_px[0];
+        for i in 0..plan.rows.len() {
+            let owner = self
+                .spill
+                .owner_of_depths(&plan.rows, instances, i, smear_px, disparity, map);
+            self.spilled.extend(owner.map(|no| (i, no)));
+        }
+        for &(i, no) in &self.spilled {
+            let row = &mut plan.rows[i];
+            row.depth = FaceDepth::Flagged(DepthFlag::OnNeighboursFace { no });
+            row.layer = None;
+            row.visible = None;
+            row.angle_deg = None;
         }
         for i in 0..plan.rows.len() {
             let contacts = self.contacts_of(i, &plan.rows, instances, map);
@@ -458,6 +481,7 @@ pub(crate) mod tests {
     use crate::vision::angle::tests::render;
     use crate::vision::fuse::tests::DownCamera;
     use crate::vision::fuse::INVALID_DISPARITY;
+    use crate::vision::instance::BBox;
 
     /// A scene of squares in a 1280 x 1024 view with their top-face heights:
     /// `(u, v, side px, image angle, z mm)`, later squares lying on earlier
@@ -626,5 +650,59 @@ pub(crate) mod tests {
             "not the face's depth: 4.0 mm above the stage, no top face under 5.0"
         );
         assert_eq!(plan.choice.picked(), Some(0));
+    }
+
+    /// Two squares at 10 mm, turned 30 deg and nearly touching; with
+    /// `strip` > 0 the left one's own pixels have no depth (hidden from the
+    /// right camera) and the segmenter gave it the right one's first
+    /// `strip` columns.
+    fn neighbours_plan(strip: u32) -> Plan {
+        let squares = [
+            (555.0, 500.0, 40.0, 30.0, 10.0),
+            (610.0, 500.0, 40.0, 30.0, 10.0),
+        ];
+        let (image, mut disp, mut instances) = scene(&squares);
+        let [own, other] = [0, 1].map(|i| instances[i].mask.clone());
+        if strip > 0 {
+            for (x, y) in own.pixels() {
+                disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+            }
+        }
+        let (a, b) = (own.bbox(), other.bbox());
+        let spilled = |x: u32, y: u32| other.contains(x, y) && x < b.x0 + strip;
+        let bbox = BBox {
+            x0: a.x0.min(b.x0),
+            y0: a.y0.min(b.y0),
+            x1: a.x1.max(b.x1),
+            y1: a.y1.max(b.y1),
+        };
+        instances[0].mask = Mask::from_fn(bbox, |x, y| own.contains(x, y) || spilled(x, y));
+        instances[1].mask = Mask::from_fn(bbox, |x, y| other.contains(x, y) && !spilled(x, y));
+        let mut params = PlanParams::default();
+        // The cell's smear at half-resolution stereo: about 2 mm here.
+        params.fuse.border_margin_px = [8, 6];
+        plan_of(&image, &disp, &instances, params)
+    }
+
+    #[test]
+    fn a_mask_over_a_neighbours_face_is_not_given_its_depth() {
+        let plan = neighbours_plan(24);
+        assert_eq!(plan.rows[1].layer, Some(1));
+        assert_eq!(plan.rows[0].layer, None, "{:?}", plan.rows[0].depth);
+        assert_eq!(
+            plan.rows[0].status.to_string(),
+            format!(
+                "not the face's depth: its depths lie on {}",
+                plan.rows[1].no
+            )
+        );
+    }
+
+    #[test]
+    fn a_neighbour_at_the_same_height_keeps_its_own_depth() {
+        let plan = neighbours_plan(0);
+        for row in &plan.rows {
+            assert_eq!(row.layer, Some(1), "{:?}", row.depth);
+        }
     }
 }

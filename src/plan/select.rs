@@ -36,6 +36,8 @@ pub enum Why {
     /// hidden, or a mask past the face): its centre is not measured
     /// ([`super::centre::shows_whole_face`]).
     CentreUncertain { visible_mm: [f32; 2], edge_mm: f32 },
+    /// The face's extent could not be measured, so neither is its centre.
+    NoExtent,
     /// The face is tilted past the tool's limit.
     Tilted { tilt_deg: f32, limit_deg: f32 },
     /// Every way of taking it touches another workpiece.
@@ -86,6 +88,9 @@ impl fmt::Display for Why {
                 f,
                 "not the face's depth: {z_mm:.1} mm above the stage, no top face under {min_mm:.1}"
             ),
+            Why::NoDepth(DepthFlag::OnNeighboursFace { no }) => {
+                write!(f, "not the face's depth: its depths lie on {no}")
+            }
             Why::NoDepth(DepthFlag::CentreUnmapped) => {
                 f.write_str("too little depth: centre unmapped")
             }
@@ -101,6 +106,7 @@ impl fmt::Display for Why {
                 f,
                 "centre uncertain: {a:.1} x {b:.1} mm visible of a {edge_mm} mm face"
             ),
+            Why::NoExtent => f.write_str("centre not measured: the face's extent is unknown"),
             Why::Tilted {
                 tilt_deg,
                 limit_deg,
@@ -258,9 +264,10 @@ pub fn status(row: &Row, tool: &Tool) -> Status {
 }
 
 /// Why the plan doubts a row's angle or centre, if it does: the angle
-/// rests on too few face edges, or the visible part is not one whole face
-/// ([`shows_whole_face`]). The tool needs both; a doubted row is still an
-/// obstacle at its estimated place.
+/// rests on too few face edges, the face's extent is unknown, or the
+/// visible part is not one whole face ([`shows_whole_face`]). The tool
+/// needs both; a doubted row is still an obstacle at its estimated place,
+/// but the plan does not report that estimate ([`pose_measured`]).
 pub fn doubt(row: &Row) -> Option<Why> {
     if let Ok(EdgeAngle {
         lines: Some(lines), ..
@@ -270,11 +277,21 @@ pub fn doubt(row: &Row) -> Option<Why> {
             return Some(Why::WeakAngle { lines });
         }
     }
-    let visible = row.visible?;
+    let Some(visible) = row.visible else {
+        return Some(Why::NoExtent);
+    };
     (!shows_whole_face(&visible, row.edge_mm)).then_some(Why::CentreUncertain {
         visible_mm: visible.lengths_mm,
         edge_mm: row.edge_mm,
     })
+}
+
+/// Whether the plan measured the row's pose: x, y and angle. The table and
+/// the JSON lines give them only then, as the reference gives an angle only
+/// where it measured one; the estimate that places a doubted row as an
+/// obstacle is not reported, so that no printed position is a guess.
+pub fn pose_measured(row: &Row) -> bool {
+    doubt(row).is_none()
 }
 
 /// Choose among the rows (statuses already set); see the module docs for

@@ -4,7 +4,7 @@
 use std::fmt;
 
 use super::contacts::Turn;
-use super::select::{Choice, Status, Why};
+use super::select::{doubt, pose_measured, Choice, Status, Why};
 use super::{Plan, Row};
 use crate::vision::instance::CubeClass;
 
@@ -14,12 +14,15 @@ fn opt(v: Option<f32>, width: usize) -> String {
 
 /// Write the plan table: x, y in the cell frame and z above the stage (mm,
 /// one decimal), EL the estimated layer, angle in the cell frame [0, 90).
-/// Unpickable rows say why after the contacts; the chosen row ends with
-/// `<- pick` and the turn to make. Without a pick, a last line says why.
+/// x, y and angle are `-` where the plan did not measure them
+/// ([`pose_measured`]). Unpickable rows say why after the contacts; the
+/// chosen row ends with `<- pick` and the turn to make. Without a pick, a
+/// last line says why.
 pub fn write_table(plan: &Plan, out: &mut impl fmt::Write) -> fmt::Result {
     writeln!(out, "No  |   x mm |   y mm |  z mm | EL | angle | contacts")?;
     for (i, row) in plan.rows.iter().enumerate() {
         let face = row.face();
+        let pose = |v: Option<f32>| v.filter(|_| pose_measured(row));
         let contacts = row
             .contacts
             .as_ref()
@@ -29,10 +32,10 @@ pub fn write_table(plan: &Plan, out: &mut impl fmt::Write) -> fmt::Result {
             out,
             "{:<3} | {} | {} | {} | {el:>2} | {} | {contacts}",
             row.no,
-            opt(face.map(|f| f.centre_mm[0]), 6),
-            opt(face.map(|f| f.centre_mm[1]), 6),
+            opt(pose(face.map(|f| f.centre_mm[0])), 6),
+            opt(pose(face.map(|f| f.centre_mm[1])), 6),
             opt(face.map(|f| f.z_mm), 5),
-            opt(row.angle_deg, 5),
+            opt(pose(row.angle_deg), 5),
         )?;
         match (&plan.choice, row.status) {
             (Choice::Pick(p), _) if p.row == i => {
@@ -42,7 +45,13 @@ pub fn write_table(plan: &Plan, out: &mut impl fmt::Write) -> fmt::Result {
                     write!(out, " (turn {way} to {jaw:.1} deg)")?;
                 }
             }
-            (_, Status::Unpickable(Why::Blocked)) | (_, Status::Pickable { .. }) => {}
+            // The contacts say why a blocked row waits; say too why its
+            // pose is not given.
+            (_, Status::Unpickable(Why::Blocked)) => match doubt(row) {
+                Some(why) if row.face().is_some() => write!(out, "  ({why})")?,
+                _ => {}
+            },
+            (_, Status::Pickable { .. }) => {}
             (_, Status::Unpickable(why)) => write!(out, "  ({why})")?,
         }
         writeln!(out)?;
@@ -68,6 +77,7 @@ pub struct JsonRow {
     pub class: CubeClass,
     /// The edge the plan uses (the configured one, see [`Row::edge_mm`]).
     pub edge_mm: f32,
+    /// x, y and angle only where the plan measured them ([`pose_measured`]).
     pub x_mm: Option<f32>,
     pub y_mm: Option<f32>,
     pub z_mm: Option<f32>,
@@ -94,6 +104,7 @@ impl JsonRow {
     pub fn new(plan: &Plan, index: usize) -> Self {
         let row: &Row = &plan.rows[index];
         let face = row.face();
+        let pose = |v: Option<f32>| v.filter(|_| pose_measured(row));
         let pick = match &plan.choice {
             Choice::Pick(p) if p.row == index => Some(p),
             _ => None,
@@ -106,11 +117,11 @@ impl JsonRow {
             no: row.no,
             class: row.class,
             edge_mm: row.edge_mm,
-            x_mm: face.map(|f| f.centre_mm[0]),
-            y_mm: face.map(|f| f.centre_mm[1]),
+            x_mm: pose(face.map(|f| f.centre_mm[0])),
+            y_mm: pose(face.map(|f| f.centre_mm[1])),
             z_mm: face.map(|f| f.z_mm),
             layer: row.layer,
-            angle_deg: row.angle_deg,
+            angle_deg: pose(row.angle_deg),
             tilt_deg: face.map(|f| f.tilt_deg),
             confidence: face.map(|f| f.confidence),
             valid_pixels,
@@ -137,6 +148,7 @@ pub fn write_json_lines(plan: &Plan, out: &mut impl std::io::Write) -> std::io::
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plan::centre::Visible;
     use crate::plan::contacts::{Contacts, Touched};
     use crate::plan::select::{NoPick, Pick};
     use crate::vision::angle::EdgeAngle;
@@ -157,13 +169,19 @@ mod tests {
         };
         let mut ccw = Touched::default();
         ccw.add(5);
+        let mut blocked = Touched::default();
+        blocked.add(4);
+        let whole = Visible {
+            lengths_mm: [10.0; 2],
+            mask_mm2: 100.0,
+        };
         let row = |no, depth, layer, angle_deg, contacts, status| Row {
             no,
             class: CubeClass::Edge10,
             edge_mm: 10.0,
             depth,
             layer,
-            visible: None,
+            visible: Some(whole),
             image_angle: Ok(EdgeAngle {
                 deg: 0.0,
                 edge: [[0.0; 2]; 2],
@@ -212,6 +230,23 @@ mod tests {
                     None,
                     Status::Unpickable(Why::NoDepth(flag)),
                 ),
+                Row {
+                    visible: Some(Visible {
+                        lengths_mm: [4.0, 10.0],
+                        mask_mm2: 40.0,
+                    }),
+                    ..row(
+                        7,
+                        face(190.0, 50.0, 11.0),
+                        Some(1),
+                        Some(30.0),
+                        Some(Contacts::Gripper {
+                            cw: blocked.clone(),
+                            ccw: blocked,
+                        }),
+                        Status::Unpickable(Why::Blocked),
+                    )
+                },
             ],
             choice: Choice::Pick(Pick {
                 row: 1,
@@ -228,6 +263,7 @@ No  |   x mm |   y mm |  z mm | EL | angle | contacts
 3   |  196.0 |   43.0 |  21.0 |  2 |  54.0 | cc:5
 4   |  202.0 |   61.0 |  31.0 |  3 |  83.0 | no  <- pick (turn cw to -83.0 deg)
 6   |      - |      - |     - |  - |     - | -  (too little depth: 4 of 800 px valid, 30 needed)
+7   |      - |      - |  11.0 |  1 |     - | c:4 or cc:4  (centre uncertain: 4.0 x 10.0 mm visible of a 10 mm face)
 ";
         assert_eq!(table(&plan()), want);
         let mut p = plan();
@@ -244,7 +280,7 @@ No  |   x mm |   y mm |  z mm | EL | angle | contacts
             .lines()
             .map(|l| serde_json::from_str(l).unwrap())
             .collect();
-        assert_eq!(lines.len(), 3);
+        assert_eq!(lines.len(), 4);
         assert_eq!(lines[0]["contacts"], "cc:5");
         assert_eq!(lines[1]["picked"], true);
         assert_eq!(lines[1]["turn"], "Clockwise");
@@ -254,5 +290,10 @@ No  |   x mm |   y mm |  z mm | EL | angle | contacts
             lines[2]["status"],
             "too little depth: 4 of 800 px valid, 30 needed"
         );
+        // A pose the plan did not measure is not given.
+        assert_eq!(lines[3]["z_mm"], 11.0);
+        for key in ["x_mm", "y_mm", "angle_deg"] {
+            assert_eq!(lines[3][key], serde_json::Value::Null, "{key}");
+        }
     }
 }

@@ -1,0 +1,126 @@
+//! Masks that spill onto a neighbour.
+//!
+//! A partly hidden face often has no depth of its own: its pixels next to
+//! the taller cube that hides them are out of the right camera's view. When
+//! its mask also reaches over a strip of a neighbour (its top face, a side
+//! face, or the border where the matcher smears the neighbour's disparity
+//! outwards), the strip's depths are valid, lie well inside the mask and
+//! agree with each other, so fusion gives the face a height that is the
+//! neighbour's, a layer or more off.
+//!
+//! Inside a workpiece's square the only surfaces are its top face and, at
+//! least an edge higher, cubes lying on it; along the square's edges lie
+//! its side faces and its smeared border. So a face whose depths at its
+//! height mostly lie within a neighbour's square, grown by the matcher's
+//! smear, is given no depth, unless it lies a layer or more above the
+//! neighbour (half an edge: the half-height rule). The neighbour's square
+//! must be placed (angle and extent known) and measured from more depths.
+
+use super::centre::ON_FACE_MM;
+use super::Row;
+use crate::vision::fuse::{DisparityView, PointMap, INVALID_DISPARITY};
+use crate::vision::instance::Instance;
+
+/// Finds the faces whose depths are a neighbour's, keeping its buffers
+/// from frame to frame.
+#[derive(Debug, Default)]
+pub struct SpillCheck {
+    squares: Vec<Square>,
+    within: Vec<usize>,
+}
+
+impl SpillCheck {
+    /// The `no` of the workpiece within whose grown square most of row
+    /// `i`'s depths at its height lie, if any (see the module docs).
+    /// `rows[k]` is planned from `instances[k]`; `smear_px` is how far the
+    /// matcher carries a disparity over a depth edge, in pixels along the
+    /// rows ([`crate::vision::fuse::FuseParams::border_margin_px`]).
+    pub fn owner_of_depths(
+        &mut self,
+        rows: &[Row],
+        instances: &[Instance],
+        i: usize,
+        smear_px: u32,
+        disparity: &DisparityView<'_>,
+        map: &impl PointMap,
+    ) -> Option<u32> {
+        let face = rows[i].face()?;
+        // The smear in mm at the face's depth.
+        let [cu, cv] = face.centre_px;
+        let smear_mm = match (
+            map.point(cu, cv, face.centre_disp16),
+            map.point(cu + smear_px as f32, cv, face.centre_disp16),
+        ) {
+            (Some(a), Some(b)) => (a[0] - b[0]).hypot(a[1] - b[1]),
+            _ => return None,
+        };
+        self.squares.clear();
+        for (j, r) in rows.iter().enumerate() {
+            let (Some(g), Some(_), Some(angle)) = (r.face(), r.visible, r.angle_deg) else {
+                continue;
+            };
+            let below_next_layer = face.z_mm < g.z_mm + r.edge_mm.min(rows[i].edge_mm) / 2.0;
+            if j != i && below_next_layer && g.valid_pixels > face.valid_pixels {
+                let half = r.edge_mm / 2.0 + smear_mm;
+                self.squares
+                    .push(Square::new(r.no, g.centre_mm, half, angle));
+            }
+        }
+        if self.squares.is_empty() {
+            return None;
+        }
+        self.within.clear();
+        self.within.resize(self.squares.len(), 0);
+        let mut at_height = 0usize;
+        for s in instances[i].mask.spans() {
+            for u in s.x0..s.x1 {
+                let point = disparity
+                    .get(u, s.y)
+                    .filter(|&d| d != INVALID_DISPARITY)
+                    .and_then(|d| map.point(u as f32, s.y as f32, d));
+                let Some(p) = point.filter(|p| (p[2] - face.z_mm).abs() <= ON_FACE_MM) else {
+                    continue;
+                };
+                at_height += 1;
+                for (n, sq) in self.within.iter_mut().zip(&self.squares) {
+                    *n += usize::from(sq.holds([p[0], p[1]]));
+                }
+            }
+        }
+        self.squares
+            .iter()
+            .zip(&self.within)
+            .filter(|&(_, &n)| 2 * n > at_height)
+            .max_by_key(|&(_, &n)| n)
+            .map(|(sq, _)| sq.no)
+    }
+}
+
+/// A square in the cell frame.
+#[derive(Debug)]
+struct Square {
+    no: u32,
+    centre: [f32; 2],
+    /// Unit vectors along its edges.
+    axes: [[f32; 2]; 2],
+    half: f32,
+}
+
+impl Square {
+    fn new(no: u32, centre: [f32; 2], half: f32, angle_deg: f32) -> Self {
+        let (s, c) = angle_deg.to_radians().sin_cos();
+        Self {
+            no,
+            centre,
+            axes: [[c, s], [-s, c]],
+            half,
+        }
+    }
+
+    fn holds(&self, p: [f32; 2]) -> bool {
+        let d = [p[0] - self.centre[0], p[1] - self.centre[1]];
+        self.axes
+            .iter()
+            .all(|a| (d[0] * a[0] + d[1] * a[1]).abs() <= self.half)
+    }
+}
