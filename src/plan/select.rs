@@ -162,6 +162,7 @@ pub enum NoPick {
         no_depth: usize,
         no_angle: usize,
         weak_angle: usize,
+        /// Partly hidden, not one face, or of unknown extent.
         centre_uncertain: usize,
         tool_does_not_fit: usize,
         skipped: usize,
@@ -334,7 +335,7 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
             no_depth: count(|w| matches!(w, Why::NoDepth(_))),
             no_angle: count(|w| matches!(w, Why::NoAngle)),
             weak_angle: count(|w| matches!(w, Why::WeakAngle { .. })),
-            centre_uncertain: count(|w| matches!(w, Why::CentreUncertain { .. })),
+            centre_uncertain: count(|w| matches!(w, Why::CentreUncertain { .. } | Why::NoExtent)),
             tool_does_not_fit: count(|w| matches!(w, Why::ToolDoesNotFit)),
             skipped: count(|w| matches!(w, Why::Skipped)),
         });
