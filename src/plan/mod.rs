@@ -133,8 +133,8 @@ pub struct Planner {
     face_mask: Mask,
     obstacles: Vec<Obstacle>,
     spill: spill::SpillCheck,
-    /// The rows whose depths are another's, and whose.
-    spilled: Vec<(usize, u32)>,
+    /// The rows whose depths are another's.
+    spilled: Vec<(usize, spill::Spill)>,
 }
 
 impl Planner {
@@ -286,11 +286,11 @@ impl Planner {
             let owner = self
                 .spill
                 .owner_of_depths(&plan.rows, instances, i, smear_px, disparity, map);
-            self.spilled.extend(owner.map(|no| (i, no)));
+            self.spilled.extend(owner.map(|s| (i, s)));
         }
-        for &(i, no) in &self.spilled {
+        for &(i, s) in &self.spilled {
             let row = &mut plan.rows[i];
-            row.depth = FaceDepth::Flagged(DepthFlag::OnNeighboursFace { no });
+            row.depth = FaceDepth::Flagged(DepthFlag::OnNeighboursFace { no: s.owner });
             row.layer = None;
             row.visible = None;
             row.angle_deg = None;
@@ -339,7 +339,8 @@ impl Planner {
         let face = rows[i].face()?;
         self.obstacles.clear();
         for (j, (row, inst)) in rows.iter().zip(instances).enumerate() {
-            if j == i {
+            let piece = self.spilled.iter().any(|&(k, s)| k == j && s.piece);
+            if j == i || piece {
                 continue;
             }
             if let Some(o) = obstacle(row, inst, &instances[i].mask, face, map) {
@@ -696,6 +697,34 @@ pub(crate) mod tests {
                 plan.rows[1].no
             )
         );
+    }
+
+    /// The segmenter split one face: a strip of it is a second instance.
+    /// The strip has no face of its own, and it does not block the face.
+    #[test]
+    fn a_piece_of_a_face_is_not_in_its_way() {
+        let (image, disp, mut instances) = scene(&[(600.0, 500.0, 40.0, 0.0, 10.0)]);
+        let whole = instances[0].mask.clone();
+        // On the right: a strip on the left would lie in the face's
+        // half-occlusion and be bounded below it anyway.
+        let x1 = whole.bbox().x1;
+        let strip = |x: u32, y: u32| whole.contains(x, y) && x + 12 >= x1;
+        let mut piece = instances[0].clone();
+        piece.id = 7;
+        piece.mask = Mask::from_fn(whole.bbox(), strip);
+        piece.bbox = piece.mask.bbox();
+        instances[0].mask =
+            Mask::from_fn(whole.bbox(), |x, y| whole.contains(x, y) && !strip(x, y));
+        instances.push(piece);
+        let plan = plan_of(&image, &disp, &instances, PlanParams::default());
+        assert_eq!(
+            plan.rows[1].status.to_string(),
+            format!(
+                "not the face's depth: its depths lie on {}",
+                plan.rows[0].no
+            )
+        );
+        assert_eq!(plan.rows[0].contacts.as_ref().unwrap().to_string(), "no");
     }
 
     #[test]

@@ -29,9 +29,24 @@ pub struct SpillCheck {
     within: Vec<usize>,
 }
 
+/// A face whose depths are another workpiece's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spill {
+    /// The workpiece whose depths they are.
+    pub owner: u32,
+    /// Nearly the whole mask lies on the owner's square, with depth: the
+    /// mask is a piece of the owner, not a face of its own, so it is no
+    /// obstacle (the owner stands for it).
+    pub piece: bool,
+}
+
+/// Share of a mask's pixels that must lie, with depth, on the owner's
+/// square for the mask to be a piece of the owner.
+const PIECE_SHARE: f32 = 0.9;
+
 impl SpillCheck {
-    /// The `no` of the workpiece within whose grown square most of row
-    /// `i`'s depths at its height lie, if any (see the module docs).
+    /// The workpiece within whose grown square most of row `i`'s depths
+    /// at its height lie, if any (see the module docs).
     /// `rows[k]` is planned from `instances[k]`; `smear_px` is how far the
     /// matcher carries a disparity over a depth edge, in pixels along the
     /// rows ([`crate::vision::fuse::FuseParams::border_margin_px`]).
@@ -43,7 +58,7 @@ impl SpillCheck {
         smear_px: u32,
         disparity: &DisparityView<'_>,
         map: &impl PointMap,
-    ) -> Option<u32> {
+    ) -> Option<Spill> {
         let face = rows[i].face()?;
         // The smear in mm at the face's depth.
         let [cu, cv] = face.centre_px;
@@ -92,7 +107,10 @@ impl SpillCheck {
             .zip(&self.within)
             .filter(|&(_, &n)| 2 * n > at_height)
             .max_by_key(|&(_, &n)| n)
-            .map(|(sq, _)| sq.no)
+            .map(|(sq, &n)| Spill {
+                owner: sq.no,
+                piece: n as f32 >= PIECE_SHARE * face.mask_pixels as f32,
+            })
     }
 }
 
