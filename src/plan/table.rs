@@ -8,6 +8,16 @@ use super::select::{doubt, pose_measured, Choice, Status, Why};
 use super::{Plan, Row};
 use crate::vision::instance::CubeClass;
 
+/// x, y and angle, where the plan measured them ([`pose_measured`]).
+fn reported_pose(row: &Row) -> [Option<f32>; 3] {
+    match row.face() {
+        Some(f) if pose_measured(row) => {
+            [Some(f.centre_mm[0]), Some(f.centre_mm[1]), row.angle_deg]
+        }
+        _ => [None; 3],
+    }
+}
+
 fn opt(v: Option<f32>, width: usize) -> String {
     v.map_or_else(|| format!("{:>width$}", "-"), |v| format!("{v:>width$.1}"))
 }
@@ -22,7 +32,7 @@ pub fn write_table(plan: &Plan, out: &mut impl fmt::Write) -> fmt::Result {
     writeln!(out, "No  |   x mm |   y mm |  z mm | EL | angle | contacts")?;
     for (i, row) in plan.rows.iter().enumerate() {
         let face = row.face();
-        let pose = |v: Option<f32>| v.filter(|_| pose_measured(row));
+        let [x, y, angle] = reported_pose(row);
         let contacts = row
             .contacts
             .as_ref()
@@ -32,10 +42,10 @@ pub fn write_table(plan: &Plan, out: &mut impl fmt::Write) -> fmt::Result {
             out,
             "{:<3} | {} | {} | {} | {el:>2} | {} | {contacts}",
             row.no,
-            opt(pose(face.map(|f| f.centre_mm[0])), 6),
-            opt(pose(face.map(|f| f.centre_mm[1])), 6),
+            opt(x, 6),
+            opt(y, 6),
             opt(face.map(|f| f.z_mm), 5),
-            opt(pose(row.angle_deg), 5),
+            opt(angle, 5),
         )?;
         match (&plan.choice, row.status) {
             (Choice::Pick(p), _) if p.row == i => {
@@ -104,7 +114,7 @@ impl JsonRow {
     pub fn new(plan: &Plan, index: usize) -> Self {
         let row: &Row = &plan.rows[index];
         let face = row.face();
-        let pose = |v: Option<f32>| v.filter(|_| pose_measured(row));
+        let [x_mm, y_mm, angle_deg] = reported_pose(row);
         let pick = match &plan.choice {
             Choice::Pick(p) if p.row == index => Some(p),
             _ => None,
@@ -117,11 +127,11 @@ impl JsonRow {
             no: row.no,
             class: row.class,
             edge_mm: row.edge_mm,
-            x_mm: pose(face.map(|f| f.centre_mm[0])),
-            y_mm: pose(face.map(|f| f.centre_mm[1])),
+            x_mm,
+            y_mm,
             z_mm: face.map(|f| f.z_mm),
             layer: row.layer,
-            angle_deg: pose(row.angle_deg),
+            angle_deg,
             tilt_deg: face.map(|f| f.tilt_deg),
             confidence: face.map(|f| f.confidence),
             valid_pixels,

@@ -202,9 +202,9 @@ pub enum DepthFlag {
     /// the plan, which knows the edge; see [`crate::vision::layers::layer_of`]).
     BelowTopFaces { z_mm: f32, min_mm: f32 },
     /// Most of the depths at the face's height lie within the square of
-    /// workpiece `no`, at or above the face, where the mask spills over it:
-    /// they are that workpiece's (set by the plan, which knows the faces'
-    /// squares; see [`crate::plan::spill`]).
+    /// workpiece `no`, which the face does not lie a layer above, where the
+    /// mask spills over it: they are that workpiece's (set by the plan,
+    /// which knows the faces' squares; see [`crate::plan::spill`]).
     OnNeighboursFace { no: u32 },
 }
 
