@@ -22,7 +22,7 @@
 //!   check run on it at once.
 
 use super::census;
-use super::simd::Lanes;
+use super::simd::{Lanes, MAX_LANES};
 use super::{Band, Roi, StereoParams};
 use crate::vision::fuse::INVALID_DISPARITY;
 
@@ -64,9 +64,10 @@ pub struct Workspace {
     rows: usize,
     /// Per row, the [`census::PLANES`] planes of the left codes.
     census_left: Vec<u16>,
-    /// Per row, four planes of 16 bits of the right codes, each row reversed
-    /// (see [`cost_row`]) and followed by `dp` zeros.
-    census_right_rev: Vec<u16>,
+    /// Per row, four planes of 16 bits of the right codes, each followed by
+    /// `dp` zeros; reversed for the two-pass kernel (see [`cost_row`]), in
+    /// image order for the one-pass one.
+    census_right: Vec<u16>,
     census_tmp: Vec<u16>,
     /// [`PAD_COST`] on the padding lanes of a disparity vector, else 0.
     pad: Vec<u16>,
@@ -85,6 +86,8 @@ pub struct Workspace {
     /// Per minimum cost `m`, the uniqueness bound `ceil(m * 100 / (100 - u))`
     /// (see [`decide_pixel`]; a table, not a division per pixel).
     below: Vec<u16>,
+    /// The one-pass kernel's buffers (empty for the two-pass one).
+    wave: Wavefront,
 }
 
 /// Row directions of the vertical paths: the column offset of the
@@ -92,7 +95,8 @@ pub struct Workspace {
 fn vertical_dirs(paths: super::Paths) -> &'static [isize] {
     match paths {
         super::Paths::Four => &[0],
-        super::Paths::FourDown => &ONE_PASS_DIRS,
+        // The one-pass kernel keeps its paths in its own buffers.
+        super::Paths::FourDown => &[],
         super::Paths::Eight => &[-1, 0, 1],
     }
 }
@@ -104,27 +108,37 @@ impl Workspace {
         let (w, dp, rw) = (geometry.width, geometry.padded(), geometry.roi_width());
         let dirs = vertical_dirs(paths).len();
         let d = geometry.count();
+        // Rows of costs and sums the two-pass kernel keeps (the one-pass
+        // kernel has its own, in `wave`).
+        let group = match paths {
+            super::Paths::FourDown => 0,
+            super::Paths::Four | super::Paths::Eight => GROUP,
+        };
         Workspace {
             rows,
             census_left: vec![0; rows * PLANES * w],
-            census_right_rev: vec![0; rows * PLANES * (w + dp)],
+            census_right: vec![0; rows * PLANES * (w + dp)],
             census_tmp: vec![0; PLANES * w],
             pad: (0..dp).map(|k| if k < d { 0 } else { PAD_COST }).collect(),
-            cost: vec![0; GROUP * rw * dp],
+            cost: vec![0; group * rw * dp],
             // Only the two-pass kernel keeps the downward paths.
             down: match paths {
                 super::Paths::FourDown => Vec::new(),
                 super::Paths::Four | super::Paths::Eight => vec![0; rows * dirs * rw * dp],
             },
-            total: vec![0; GROUP * rw * dp],
-            horizontal: vec![0; 2 * GROUP * dp],
+            total: vec![0; group * rw * dp],
+            horizontal: vec![0; 2 * group * dp],
             vertical_prev: guarded_slots(dirs * (rw + 2), dp),
             vertical_cur: guarded_slots(dirs * (rw + 2), dp),
             vertical_prev_min: vec![0; dirs * (rw + 2)],
             vertical_cur_min: vec![0; dirs * (rw + 2)],
             right: RightWinners::new(w),
-            penalties: vec![0; 4 * rw],
+            penalties: vec![0; 2 * group * rw],
             below: uniqueness_bounds(params),
+            wave: match paths {
+                super::Paths::FourDown => Wavefront::new(geometry),
+                super::Paths::Four | super::Paths::Eight => Wavefront::default(),
+            },
         }
     }
 }
@@ -273,7 +287,7 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
     let (w, d) = (g.width, g.count());
     let stride = w + dp;
     let left = &ws.census_left[r * PLANES * w..(r + 1) * PLANES * w];
-    let right = &ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
+    let right = &ws.census_right[r * PLANES * stride..(r + 1) * PLANES * stride];
     let pad = ws.pad.as_ptr();
     let cost = &mut ws.cost[slot * g.roi_width() * dp..(slot + 1) * g.roi_width() * dp];
     for (i, x) in (g.roi.x0..g.roi.x1).enumerate() {
@@ -303,7 +317,8 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
     }
 }
 
-/// Census codes of band rows `[y_start, y_end)` of both images.
+/// Census codes of band rows `[y_start, y_end)` of both images; the right
+/// rows `reversed` or in image order (see [`Workspace::census_right`]).
 fn census_rows(
     g: &Geometry,
     ws: &mut Workspace,
@@ -311,6 +326,7 @@ fn census_rows(
     right: &[u8],
     y_start: usize,
     y_end: usize,
+    reversed: bool,
 ) {
     let (w, h, dp) = (g.width, g.height, g.padded());
     let stride = w + dp;
@@ -323,13 +339,17 @@ fn census_rows(
             &mut ws.census_left[r * PLANES * w..(r + 1) * PLANES * w],
         );
         census::census_row(right, w, h, y, &mut ws.census_tmp);
-        let rev = &mut ws.census_right_rev[r * PLANES * stride..(r + 1) * PLANES * stride];
-        for (plane, codes) in rev
+        let dst = &mut ws.census_right[r * PLANES * stride..(r + 1) * PLANES * stride];
+        for (plane, codes) in dst
             .chunks_exact_mut(stride)
             .zip(ws.census_tmp.chunks_exact(w))
         {
-            for (dst, &src) in plane.iter_mut().zip(codes.iter().rev()) {
-                *dst = src;
+            if reversed {
+                for (dst, &src) in plane.iter_mut().zip(codes.iter().rev()) {
+                    *dst = src;
+                }
+            } else {
+                plane[..w].copy_from_slice(codes);
             }
             plane[w..].fill(0);
         }
@@ -361,17 +381,14 @@ pub unsafe fn match_band<L: Lanes>(
         "band of {rows} rows exceeds its workspace of {}",
         ws.rows
     );
-    census_rows(g, ws, left, right, y_start, y_end);
+    let reversed = params.paths != super::Paths::FourDown;
+    census_rows(g, ws, left, right, y_start, y_end, reversed);
     // SAFETY: the caller's contract.
     unsafe {
         match params.paths {
-            // The common padded band widths as constants: the compiler then
-            // unrolls the loops over a pixel's vectors.
-            super::Paths::FourDown => match g.padded() {
-                64 => one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out, 64),
-                128 => one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out, 128),
-                dp => one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out, dp),
-            },
+            super::Paths::FourDown => {
+                one_pass::<L>(g, params, ws, left, rows, y_start, out_start, out)
+            }
             super::Paths::Four | super::Paths::Eight => {
                 two_pass::<L>(g, params, ws, left, rows, y_start, out_start, out)
             }
@@ -379,17 +396,102 @@ pub unsafe fn match_band<L: Lanes>(
     }
 }
 
-/// Four paths in one pass down the band. Per row, a sweep from left to
-/// right runs the paths from above and from above-left and the
-/// left-to-right path, and stores their sum; a sweep back adds the
-/// right-to-left path and decides each pixel as soon as its sum is
-/// complete. Nothing is kept between rows but the previous row's vertical
-/// paths.
+/// The buffers of [`one_pass`], sized for blocks of [`MAX_LANES`] rows
+/// (a backend with fewer lanes uses a part of each).
+#[derive(Default)]
+pub struct Wavefront {
+    /// Per census plane and step `t`, lane `i`: the left code of block row
+    /// `i` at ROI column `t - i` (0 outside the ROI).
+    left_codes: Vec<u16>,
+    /// Per census plane and index `s`, lane `i`: the right code of block
+    /// row `i` at image column `x0 - dmax + 1 + s - i` (0 outside the
+    /// image); step `t` at band disparity `k` reads `s = t + D - 1 - k`.
+    right_codes: Vec<u16>,
+    /// Per step `t` from -2, lanes `j = 0..=N`: the grey level of block
+    /// row `j - 1` at ROI column `t + 1 - j`, clamped into the image: lanes
+    /// `1..=N` are the block's pixels, lanes `0..N` the pixels above them.
+    grey: Vec<u16>,
+    /// Per step, u16::MAX in the lanes whose pixel lies in the ROI, else 0.
+    active: Vec<u16>,
+    /// Per step and disparity: the sum of the three forward paths,
+    /// shifted up by [`COST_BITS`], or the cost (all three are at most
+    /// 255, so the sum fits the 10 bits left).
+    packed: Vec<u16>,
+    /// Rings of path costs (see [`ring_at`]): the path from above at the
+    /// last two steps, the one from above-left at the last three, each
+    /// horizontal path at the last two.
+    above: Vec<u16>,
+    above_left: Vec<u16>,
+    left_path: Vec<u16>,
+    right_path: Vec<u16>,
+    /// The minima of the paths from above and above-left at the last two
+    /// and three steps, each after a guard (see [`ring_at`]).
+    above_min: Vec<u16>,
+    above_left_min: Vec<u16>,
+    /// The complete sums of the current step, D vectors.
+    sums: Vec<u16>,
+    /// The last row of the previous block: its paths from above per ROI
+    /// column, and from above-left per ROI column from -1 (a zero column:
+    /// the path starts at the edge).
+    row_above: Vec<u16>,
+    row_above_min: Vec<u16>,
+    row_above_left: Vec<u16>,
+    row_above_left_min: Vec<u16>,
+    /// The right image's winners of every block row.
+    rights: Vec<RightWinners>,
+}
+
+/// Bits of the cost in [`Wavefront::packed`] (costs are at most 62).
+const COST_BITS: i32 = 6;
+
+impl Wavefront {
+    fn new(geometry: &Geometry) -> Wavefront {
+        let (rw, d) = (geometry.roi_width(), geometry.count());
+        let steps = rw + MAX_LANES - 1;
+        let (guarded, ring) = (2 * MAX_LANES, (d + 2) * 2 * MAX_LANES);
+        Wavefront {
+            left_codes: vec![0; PLANES * steps * MAX_LANES],
+            right_codes: vec![0; PLANES * (steps + d - 1) * MAX_LANES],
+            grey: vec![0; (steps + 4) * (MAX_LANES + 1)],
+            active: vec![0; steps * MAX_LANES],
+            packed: vec![0; steps * d * MAX_LANES],
+            above: vec![0; 2 * ring],
+            above_left: vec![0; 3 * ring],
+            left_path: vec![0; 2 * ring],
+            right_path: vec![0; 2 * ring],
+            above_min: vec![0; 2 * guarded],
+            above_left_min: vec![0; 3 * guarded],
+            sums: vec![0; d * MAX_LANES],
+            row_above: vec![0; rw * d],
+            row_above_min: vec![0; rw],
+            row_above_left: vec![0; (rw + 1) * d],
+            row_above_left_min: vec![0; rw + 1],
+            rights: (0..MAX_LANES)
+                .map(|_| RightWinners::new(geometry.width))
+                .collect(),
+        }
+    }
+}
+
+/// Four paths in one pass down the band, on blocks of `N` rows (one row a
+/// lane) skewed into a wavefront: at step `t`, lane `i` holds row `i`'s
+/// pixel at ROI column `t - i`. Then a pixel's predecessor on the left is
+/// its own lane one step before, the one above is the lane before one step
+/// before, and the one above-left the lane before two steps before, so all
+/// three arrive together in one sweep over the steps, and the sweep back
+/// brings the right-to-left path. Every vector holds one disparity of `N`
+/// pixels: the neighbours at d ± 1 are the adjacent vectors, and the
+/// minimum over the disparities, which the next step of each path needs,
+/// is a lane-wise running minimum, not a reduction inside a vector. The
+/// decision is lane-wise too (the first minimum, its neighbours and the
+/// uniqueness count), up to the scalar parabola and the right image's
+/// winners. The arithmetic is that of the per-pixel kernel `steps` (same
+/// recurrences, the same integers), so the output is the same.
 ///
-/// Both horizontal paths are chains from pixel to pixel whose latency
-/// (the step, then the minimum over d for the next step) exceeds the work
-/// of one pixel, so the sweep back over row r - 1 runs in the same loop as
-/// the sweep across row r, from the other end: two independent chains.
+/// The one-lane shifts are unaligned loads: each vector of the paths from
+/// above is stored after a guard element that holds lane 0's predecessor,
+/// the previous block's last row (kept per column), so that the load one
+/// element early is the shifted vector.
 ///
 /// # Safety
 /// The CPU supports the instructions of `L`; the census rows are computed.
@@ -404,166 +506,440 @@ unsafe fn one_pass<L: Lanes>(
     y_start: usize,
     out_start: usize,
     out: &mut [u16],
-    dp: usize,
 ) {
-    debug_assert_eq!(dp, g.padded());
-    let (rw, w) = (g.roi_width(), g.width);
-    let pen = Penalties::new(params);
-    let image_row = |y| image_row(g, image, y);
+    let n = L::N;
+    let (w, rw) = (g.width, g.roi_width());
+    let steps = rw + n - 1;
     let out_rows = out.len() / w;
-    let slot = dp + GUARD;
-    let dir_slots = rw + 2;
-    // Rows above the output only warm up the vertical paths.
     let decides = |r: usize| {
         let y = y_start + r;
-        y >= out_start && y - out_start < out_rows
+        r < rows && y >= out_start && y - out_start < out_rows
     };
-    reset_guarded(&mut ws.vertical_prev, dp);
-    ws.vertical_prev_min.fill(0);
-    for r in 0..=rows {
-        // Across row r (cost and sum slot r % 2), back over row r - 1.
-        let across = r < rows;
-        let back = r > 0 && decides(r - 1);
-        let along = across && decides(r);
-        if across {
-            // SAFETY: the CPU supports L (the caller's contract).
-            unsafe { cost_row::<L>(g, ws, r, r % 2, dp) };
+    let wf = &mut ws.wave;
+    for (t, lanes) in wf.active[..steps * n].chunks_exact_mut(n).enumerate() {
+        for (i, lane) in lanes.iter_mut().enumerate() {
+            *lane = if t >= i && t - i < rw { u16::MAX } else { 0 };
         }
-        // Per pixel of this row: above, above-left, left; of the row swept
-        // back over: right. Only for the sweeps that run.
-        let (y, up) = (y_start + r, (y_start + r).saturating_sub(1));
-        let (pen_above, rest) = ws.penalties.split_at_mut(rw);
-        let (pen_above_left, rest) = rest.split_at_mut(rw);
-        let (pen_left, pen_right) = rest.split_at_mut(rw);
-        if across {
-            pen.row(g, image_row(y), image_row(up), ONE_PASS_DIRS[0], pen_above);
-            pen.row(
-                g,
-                image_row(y),
-                image_row(up),
-                ONE_PASS_DIRS[1],
-                pen_above_left,
-            );
+    }
+    // The band's first row starts its vertical paths.
+    wf.row_above.fill(0);
+    wf.row_above_min.fill(0);
+    wf.row_above_left.fill(0);
+    wf.row_above_left_min.fill(0);
+    for r0 in (0..rows).step_by(n) {
+        skew_block::<L>(g, ws, image, r0, rows, y_start);
+        let wf = &mut ws.wave;
+        for (i, right) in wf.rights[..n].iter_mut().enumerate() {
+            if decides(r0 + i) {
+                let y = y_start + r0 + i - out_start;
+                out[y * w..(y + 1) * w].fill(INVALID_DISPARITY);
+                right.reset();
+            }
         }
-        if along {
-            pen.row(g, image_row(y), image_row(y), -1, pen_left);
+        // SAFETY: the caller's contract; the block's buffers are filled.
+        unsafe {
+            forward_block::<L>(g, params, wf);
+            backward_block::<L>(g, params, wf, &ws.below, r0, &decides, |i, x, d16| {
+                let y = y_start + r0 + i - out_start;
+                out[y * w + x] = d16;
+            });
         }
-        if back {
-            pen.row(g, image_row(up), image_row(up), 1, pen_right);
+        for (i, right) in wf.rights[..n].iter().enumerate() {
+            if decides(r0 + i) {
+                let y = y_start + r0 + i - out_start;
+                lr_check(g, params, right, &mut out[y * w..(y + 1) * w]);
+            }
         }
-        let plane = rw * dp;
-        let (cost_a, cost_b) = (
-            ws.cost[(r % 2) * plane..].as_ptr(),
-            ws.cost[((r + 1) % 2) * plane..].as_ptr(),
+    }
+}
+
+/// The block of `L::N` rows from band row `r0` skewed into the
+/// wavefront's codes and grey levels (see [`Wavefront`]); rows past the
+/// band repeat its last one (their lanes are never decided). Only the codes
+/// that an active lane reads are written (the others' costs are masked).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn skew_block<L: Lanes>(
+    g: &Geometry,
+    ws: &mut Workspace,
+    image: &[u8],
+    r0: usize,
+    rows: usize,
+    y_start: usize,
+) {
+    let n = L::N;
+    let (w, h, rw, x0, d) = (g.width, g.height, g.roi_width(), g.roi.x0, g.count());
+    let steps = rw + n - 1;
+    let right_steps = steps + d - 1;
+    let stride = w + g.padded();
+    let row = |i: usize| (r0 + i).min(rows - 1);
+    let wf = &mut ws.wave;
+    for p in 0..PLANES {
+        // Lane i is active at steps [i, i + rw) and reads right indices
+        // [i, i + rw + d - 1) there, from column x0 - dmax + 1 of lane 0.
+        let left = ws.census_left.as_ptr();
+        skew_plane::<L>(&mut wf.left_codes[p * steps * n..], steps, rw, |i| {
+            left.wrapping_add((row(i) * PLANES + p) * w + x0)
+        });
+        let right = ws.census_right.as_ptr();
+        let first_right = x0 + 1 - usize::from(g.band.dmax);
+        skew_plane::<L>(
+            &mut wf.right_codes[p * right_steps * n..],
+            right_steps,
+            rw + d - 1,
+            |i| right.wrapping_add(row(i) * PLANES * stride + p * stride + first_right),
         );
-        let total = ws.total.as_mut_ptr();
-        let (total_a, total_b) = (
-            total.wrapping_add((r % 2) * plane),
-            total.wrapping_add(((r + 1) % 2) * plane),
-        );
-        ws.horizontal[..2 * dp].fill(0);
-        // Both from one pointer: a second `as_mut_ptr` would invalidate the first.
-        let h_a = ws.horizontal.as_mut_ptr();
-        let h_b = h_a.wrapping_add(dp);
-        let (mut min_a, mut min_b) = (0, 0);
-        let (prev, cur) = (ws.vertical_prev.as_ptr(), ws.vertical_cur.as_mut_ptr());
-        let (prev_min, cur_min) = (&ws.vertical_prev_min, &mut ws.vertical_cur_min);
-        let mut back_row = if back {
-            let y = y_start + r - 1 - out_start;
-            let row = &mut out[y * w..(y + 1) * w];
-            row.fill(INVALID_DISPARITY);
-            ws.right.reset();
-            Some(row)
-        } else {
-            None
-        };
-        for i in 0..rw {
-            if across {
-                // Slot 0 stays zero: a path starting at the edge.
-                let vertical = |k: usize, dx: isize, penalties: u32| {
-                    let from = k * dir_slots + (i as isize + 1 + dx) as usize;
-                    let (p1, p2) = Penalties::unpack(penalties);
-                    // SAFETY: from and i + 1 are < rw + 2 guarded slots of direction k.
-                    unsafe {
-                        PathStep {
-                            prev: prev.add(from * slot + GUARD),
-                            prev_min: prev_min[from],
-                            cur: cur.add((k * dir_slots + i + 1) * slot + GUARD),
-                            guarded: true,
-                            p1,
-                            p2,
+    }
+    for j in 0..=n {
+        let y = (y_start + r0 + j).saturating_sub(1).min(h - 1);
+        let row = &image[y * w..(y + 1) * w];
+        for (slot, t) in (-2..steps as isize + 2).enumerate() {
+            let x = (x0 as isize + t + 1 - j as isize).clamp(0, w as isize - 1);
+            wf.grey[slot * (n + 1) + j] = u16::from(row[x as usize]);
+        }
+    }
+}
+
+/// One plane of codes skewed: for the `total` steps `t`, lane `i` takes
+/// element `t - i` of `start(i)` where that lies in `[0, len)`. In 16 x 16
+/// tiles, transposed whole where every element is wanted.
+#[inline(always)]
+fn skew_plane<L: Lanes>(
+    dst: &mut [u16],
+    total: usize,
+    len: usize,
+    start: impl Fn(usize) -> *const u16,
+) {
+    let n = L::N;
+    assert!(dst.len() >= total * n && n % 16 == 0);
+    for i0 in (0..n).step_by(16) {
+        for t0 in (0..total).step_by(16) {
+            // SAFETY: t - i < len, which the caller's rows hold; dst holds
+            // total * n (asserted above).
+            unsafe {
+                if t0 >= i0 + 15 && t0 + 16 <= (i0 + len).min(total) {
+                    let mut src = [std::ptr::null(); 16];
+                    for (k, s) in src.iter_mut().enumerate() {
+                        *s = start(i0 + k).add(t0 - (i0 + k));
+                    }
+                    L::transpose16(&src, dst.as_mut_ptr().add(t0 * n + i0), n);
+                } else {
+                    for i in i0..i0 + 16 {
+                        for t in t0.max(i)..(t0 + 16).min(i + len).min(total) {
+                            dst[t * n + i] = *start(i).add(t - i);
                         }
                     }
-                };
-                let above = vertical(0, ONE_PASS_DIRS[0], pen_above[i]);
-                let above_left = vertical(1, ONE_PASS_DIRS[1], pen_above_left[i]);
-                let (lp1, lp2) = Penalties::unpack(pen_left[i]);
-                let o = i * dp;
-                // SAFETY: pixel i's dp costs and sums lie inside their rows;
-                // h_a holds dp.
-                let mins = unsafe {
-                    if along {
-                        let left = PathStep {
-                            prev: h_a,
-                            prev_min: min_a,
-                            cur: h_a,
-                            guarded: false,
-                            p1: lp1,
-                            p2: lp2,
-                        };
-                        let [a, b, c] = steps::<L, 3>(
-                            cost_a.add(o),
-                            &[above, above_left, left],
-                            |k, v| L::store(total_a.add(o + k), v),
-                            dp,
-                        );
-                        min_a = c;
-                        [a, b]
-                    } else {
-                        steps::<L, 2>(cost_a.add(o), &[above, above_left], |_, _| {}, dp)
-                    }
-                };
-                cur_min[i + 1] = mins[0];
-                cur_min[dir_slots + i + 1] = mins[1];
-            }
-            if let Some(row) = &mut back_row {
-                let i = rw - 1 - i;
-                let (o, x) = (i * dp, g.roi.x0 + i);
-                let (rp1, rp2) = Penalties::unpack(pen_right[i]);
-                let right_path = PathStep {
-                    prev: h_b,
-                    prev_min: min_b,
-                    cur: h_b,
-                    guarded: false,
-                    p1: rp1,
-                    p2: rp2,
-                };
-                // SAFETY: as above; h_b holds dp.
-                unsafe {
-                    [min_b] = steps::<L, 1>(
-                        cost_b.add(o),
-                        &[right_path],
-                        add_into::<L>(total_b.add(o)),
-                        dp,
-                    );
-                    row[x] = decide_pixel::<L>(
-                        g,
-                        params,
-                        total_b.add(o),
-                        dp,
-                        x,
-                        &ws.below,
-                        &mut ws.right,
-                        true,
-                    );
                 }
             }
         }
-        if let Some(row) = back_row {
-            lr_check(g, params, &ws.right, row);
+    }
+}
+
+/// Per lane, the penalties (P1, P2) of a path step from `pred` to `cur`
+/// (grey levels): the flat ones where they differ by less than the flat step.
+#[derive(Clone, Copy)]
+struct LanePenalties<L: Lanes> {
+    edge: (L::V, L::V),
+    flat: (L::V, L::V),
+    step: L::V,
+}
+
+impl<L: Lanes> LanePenalties<L> {
+    #[inline(always)]
+    fn new(params: &StereoParams) -> Self {
+        let pen = Penalties::new(params);
+        let splat = |p| {
+            let (p1, p2) = Penalties::unpack(p);
+            (L::splat(p1), L::splat(p2))
+        };
+        LanePenalties {
+            edge: splat(pen.edge),
+            flat: splat(pen.flat),
+            step: L::splat(u16::from(pen.flat_below)),
         }
-        if across {
-            swap_vertical(ws);
+    }
+
+    #[inline(always)]
+    fn at(&self, cur: L::V, pred: L::V) -> (L::V, L::V) {
+        let diff = L::or(L::subs(cur, pred), L::subs(pred, cur));
+        let edge = L::ge(diff, self.step);
+        (
+            L::select(edge, self.edge.0, self.flat.0),
+            L::select(edge, self.edge.1, self.flat.1),
+        )
+    }
+}
+
+/// Vector `k` of step slot `slot` of a path ring: per step D + 2 vectors,
+/// the first and the last u16::MAX (the neighbours at d = -1 and d = D),
+/// each in a block of `2 N` elements with its lanes in the upper half, so
+/// that the element before them can hold a guard (see [`one_pass`]).
+#[inline(always)]
+fn ring_at(ring: *mut u16, n: usize, d: usize, slot: usize, k: usize) -> *mut u16 {
+    ring.wrapping_add((slot * (d + 2) + k + 1) * 2 * n + n)
+}
+
+/// `slots` steps of a path ring at the start of a path: zeros between
+/// the sentinels.
+fn reset_ring(ring: &mut [u16], n: usize, d: usize, slots: usize) {
+    for (b, block) in ring[..slots * (d + 2) * 2 * n]
+        .chunks_exact_mut(2 * n)
+        .enumerate()
+    {
+        let k = b % (d + 2);
+        block.fill(if k == 0 || k == d + 1 { u16::MAX } else { 0 });
+    }
+}
+
+/// One path step on a vector, from the predecessor's costs at `from`
+/// (ring vectors, see [`ring_at`]):
+/// `C + min(L, L(d ± 1) + P1, min L + P2) - min L` (`cap` is `min L + P2`,
+/// saturated; every term is >= `prev_min`, so the subtraction cannot wrap).
+///
+/// # Safety
+/// `from` and the vectors `2 N` before and after it readable.
+#[inline(always)]
+unsafe fn path_step<L: Lanes>(
+    c: L::V,
+    from: *const u16,
+    p1: L::V,
+    cap: L::V,
+    prev_min: L::V,
+) -> L::V {
+    let block = 2 * L::N;
+    // SAFETY: the caller's contract.
+    let (before, here, after) = unsafe {
+        (
+            L::load(from.sub(block)),
+            L::load(from),
+            L::load(from.add(block)),
+        )
+    };
+    let best = L::min(L::min(here, L::adds(L::min(before, after), p1)), cap);
+    L::add(c, L::sub(best, prev_min))
+}
+
+/// The forward sweep over one block: costs, the paths from above, above-left
+/// and left, their sums packed with the costs into [`Wavefront::packed`],
+/// and the block's last row kept for the next block.
+///
+/// # Safety
+/// The CPU supports the instructions of `L`; the block is skewed.
+#[inline(always)]
+unsafe fn forward_block<L: Lanes>(g: &Geometry, params: &StereoParams, wf: &mut Wavefront) {
+    let n = L::N;
+    let (rw, d) = (g.roi_width(), g.count());
+    let steps = rw + n - 1;
+    let (right_steps, guarded) = (steps + d - 1, 2 * n);
+    let pen = LanePenalties::<L>::new(params);
+    let sentinel = L::splat(u16::MAX);
+    // Every path starts at the block's left edge (the guards are set per step).
+    reset_ring(&mut wf.above, n, d, 2);
+    reset_ring(&mut wf.above_left, n, d, 3);
+    reset_ring(&mut wf.left_path, n, d, 2);
+    wf.above_min.fill(0);
+    wf.above_left_min.fill(0);
+    let mut left_min = L::splat(0);
+    let grey = wf.grey.as_ptr();
+    let (above, above_min) = (wf.above.as_mut_ptr(), wf.above_min.as_mut_ptr());
+    let (above_left, above_left_min) = (wf.above_left.as_mut_ptr(), wf.above_left_min.as_mut_ptr());
+    let left_path = wf.left_path.as_mut_ptr();
+    // SAFETY: every offset below stays inside its buffer as sized by
+    // `Wavefront::new` (steps, d and n <= MAX_LANES lanes).
+    unsafe {
+        let grey_at = |t: usize, k: usize| grey.add(t * (n + 1) + k);
+        for t in 0..steps {
+            // Grey slot t + 2 is step t.
+            let cur = L::load(grey_at(t + 2, 1));
+            let (a1, a2) = pen.at(cur, L::load(grey_at(t + 1, 0)));
+            let (al1, al2) = pen.at(cur, L::load(grey_at(t, 0)));
+            let (l1, l2) = pen.at(cur, L::load(grey_at(t + 1, 1)));
+            // Ring slots of steps t - 1 and t (above, left), t - 2 and t
+            // (above-left).
+            let (prev, now) = ((t + 1) % 2, t % 2);
+            let (al_prev, al_now) = ((t + 1) % 3, t % 3);
+            // Lane 0's predecessors: the previous block's last row, in the
+            // guards (one element before each vector).
+            if t < rw {
+                for k in 0..d {
+                    *ring_at(above, n, d, prev, k).sub(1) = wf.row_above[t * d + k];
+                }
+                *above_min.add(prev * guarded + n - 1) = wf.row_above_min[t];
+            }
+            if t <= rw {
+                for k in 0..d {
+                    *ring_at(above_left, n, d, al_prev, k).sub(1) = wf.row_above_left[t * d + k];
+                }
+                *above_left_min.add(al_prev * guarded + n - 1) = wf.row_above_left_min[t];
+            }
+            let a_pm = L::load(above_min.add(prev * guarded + n - 1));
+            let al_pm = L::load(above_left_min.add(al_prev * guarded + n - 1));
+            let (a_cap, al_cap, l_cap) = (
+                L::adds(a_pm, a2),
+                L::adds(al_pm, al2),
+                L::adds(left_min, l2),
+            );
+            // The predecessors one element early: shifted by one lane.
+            let a_from = ring_at(above, n, d, prev, 0).sub(1);
+            let al_from = ring_at(above_left, n, d, al_prev, 0).sub(1);
+            let l_from = ring_at(left_path, n, d, prev, 0);
+            let (a_to, al_to, l_to) = (
+                ring_at(above, n, d, now, 0),
+                ring_at(above_left, n, d, al_now, 0),
+                ring_at(left_path, n, d, now, 0),
+            );
+            // Not `array::map`: see [`steps`].
+            let mut codes = [sentinel; PLANES];
+            for (p, code) in codes.iter_mut().enumerate() {
+                *code = L::load(wf.left_codes.as_ptr().add((p * steps + t) * n));
+            }
+            let active = L::load(wf.active.as_ptr().add(t * n));
+            let right = wf.right_codes.as_ptr().add((t + d - 1) * n);
+            let packed = wf.packed.as_mut_ptr().add(t * d * n);
+            let (mut a_min, mut al_min, mut l_min) = (sentinel, sentinel, sentinel);
+            for k in 0..d {
+                let c = L::and(
+                    L::hamming(&codes, right.sub(k * n), right_steps * n),
+                    active,
+                );
+                let o = k * guarded;
+                let a = path_step::<L>(c, a_from.add(o), a1, a_cap, a_pm);
+                let al = path_step::<L>(c, al_from.add(o), al1, al_cap, al_pm);
+                let l = path_step::<L>(c, l_from.add(o), l1, l_cap, left_min);
+                L::store(a_to.add(o), a);
+                L::store(al_to.add(o), al);
+                L::store(l_to.add(o), l);
+                (a_min, al_min, l_min) = (L::min(a_min, a), L::min(al_min, al), L::min(l_min, l));
+                let sum = L::add(L::add(a, al), l);
+                L::store(packed.add(k * n), L::or(L::shl::<COST_BITS>(sum), c));
+            }
+            L::store(above_min.add(now * guarded + n), a_min);
+            L::store(above_left_min.add(al_now * guarded + n), al_min);
+            left_min = l_min;
+            // The block's last lane is the next block's row above.
+            if t >= n - 1 {
+                let x = t - (n - 1);
+                for k in 0..d {
+                    wf.row_above[x * d + k] = *a_to.add(k * guarded + n - 1);
+                    wf.row_above_left[(x + 1) * d + k] = *al_to.add(k * guarded + n - 1);
+                }
+                wf.row_above_min[x] = *above_min.add(now * guarded + 2 * n - 1);
+                wf.row_above_left_min[x + 1] = *above_left_min.add(al_now * guarded + 2 * n - 1);
+            }
+        }
+    }
+}
+
+/// The sweep back over one block: the right-to-left path, the complete
+/// sums and each pixel's decision, handed to `emit` (lane, image column,
+/// disparity in 1/16 px) for the rows that `decides` names; right to left
+/// along every row, as the right image's winners need.
+///
+/// # Safety
+/// The CPU supports the instructions of `L`; [`forward_block`] ran.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn backward_block<L: Lanes>(
+    g: &Geometry,
+    params: &StereoParams,
+    wf: &mut Wavefront,
+    below: &[u16],
+    r0: usize,
+    decides: &impl Fn(usize) -> bool,
+    mut emit: impl FnMut(usize, usize, u16),
+) {
+    let n = L::N;
+    let (rw, d) = (g.roi_width(), g.count());
+    let steps = rw + n - 1;
+    let pen = LanePenalties::<L>::new(params);
+    let (sentinel, zero) = (L::splat(u16::MAX), L::splat(0));
+    let cost_mask = L::splat((1 << COST_BITS) - 1);
+    let all = L::ge(zero, zero);
+    reset_ring(&mut wf.right_path, n, d, 2);
+    let mut right_min = zero;
+    let mut lanes = [[0u16; MAX_LANES]; 5];
+    let grey = wf.grey.as_ptr();
+    let right_path = wf.right_path.as_mut_ptr();
+    let sums = wf.sums.as_mut_ptr();
+    // SAFETY: as in `forward_block`; the lane arrays hold MAX_LANES >= n.
+    unsafe {
+        let grey_at = |t: usize, k: usize| grey.add(t * (n + 1) + k);
+        for t in (0..steps).rev() {
+            let cur = L::load(grey_at(t + 2, 1));
+            let (p1, p2) = pen.at(cur, L::load(grey_at(t + 3, 1)));
+            let cap = L::adds(right_min, p2);
+            let packed = wf.packed.as_ptr().add(t * d * n);
+            let (from, to) = (
+                ring_at(right_path, n, d, (t + 1) % 2, 0),
+                ring_at(right_path, n, d, t % 2, 0),
+            );
+            let mut new_min = sentinel;
+            // The first minimum (lowest d on ties) and its neighbours' sums;
+            // `sn` is u16::MAX while the minimum is the last disparity seen.
+            let (mut min, mut best, mut sp, mut sn) = (sentinel, zero, sentinel, sentinel);
+            let (mut prev_sum, mut kept) = (sentinel, all);
+            for k in 0..d {
+                let p = L::load(packed.add(k * n));
+                let c = L::and(p, cost_mask);
+                let v = path_step::<L>(c, from.add(2 * k * n), p1, cap, right_min);
+                L::store(to.add(2 * k * n), v);
+                new_min = L::min(new_min, v);
+                let sum = L::add(L::shr::<COST_BITS>(p), v);
+                L::store(sums.add(k * n), sum);
+                let keep = L::ge(sum, min);
+                min = L::min(min, sum);
+                best = L::select(keep, best, L::splat(k as u16));
+                sp = L::select(keep, sp, prev_sum);
+                sn = L::select(keep, L::select(kept, sn, sum), sentinel);
+                (prev_sum, kept) = (sum, keep);
+            }
+            right_min = new_min;
+            for (lane, v) in lanes.iter_mut().zip([min, best, sp, sn]) {
+                L::store(lane.as_mut_ptr(), v);
+            }
+            let [mins, bests, sps, sns, counts] = &mut lanes;
+            // Unique: no sum at least two disparities away from the best
+            // below `ceil(min * 100 / (100 - u))` (see `decide_pixel`).
+            let bound = |min: u16| below.get(usize::from(min)).copied().unwrap_or(u16::MAX);
+            if params.uniqueness_percent != 0 {
+                for (c, &m) in counts.iter_mut().zip(mins.iter()).take(n) {
+                    *c = bound(m);
+                }
+                let bounds = L::load(counts.as_ptr());
+                let mut at_least = zero;
+                for k in 0..d {
+                    at_least = L::count(at_least, L::ge(L::load(sums.add(k * n)), bounds));
+                }
+                L::store(counts.as_mut_ptr(), at_least);
+            }
+            // The lanes whose pixel lies in the ROI, right to left in every row.
+            for i in t.saturating_sub(rw - 1)..n.min(t + 1) {
+                if !decides(r0 + i) {
+                    continue;
+                }
+                let (min_cost, best) = (mins[i], usize::from(bests[i]));
+                let (sp, sn) = (sps[i], sns[i]);
+                let unique = params.uniqueness_percent == 0 || {
+                    let below = bound(min_cost);
+                    let near = u32::from(min_cost < below)
+                        + u32::from(best > 0 && sp < below)
+                        + u32::from(best + 1 < d && sn < below);
+                    d as u32 - u32::from(counts[i]) == near
+                };
+                let x = g.roi.x0 + t - i;
+                let d16 = finish_pixel(
+                    g,
+                    min_cost,
+                    best,
+                    sp,
+                    sn,
+                    unique,
+                    x,
+                    &mut wf.rights[i],
+                    true,
+                );
+                emit(i, x, d16);
+            }
         }
     }
 }
@@ -645,10 +1021,6 @@ fn image_row<'a>(g: &Geometry, image: &'a [u8], y: usize) -> &'a [u8] {
     let y = y.min(g.height - 1);
     &image[y * g.width..(y + 1) * g.width]
 }
-
-/// Column offsets of the vertical paths of [`one_pass`]: from the pixel
-/// above, and from the one above-left.
-const ONE_PASS_DIRS: [isize; 2] = [0, -1];
 
 /// Four (left, right, above, below) or eight paths in two passes over the
 /// band (see the module docs).
@@ -855,8 +1227,8 @@ fn swap_vertical(ws: &mut Workspace) {
 /// sums `s` (`dp` costs) of the pixel in column `x`; also enters the
 /// pixel's match into the right image's winners for [`lr_check`] (as
 /// OpenCV's SGBM does it: the right disparity of a column is the best left
-/// match landing on it, the lowest such `x` on ties; `backward` says the
-/// row is walked from right to left). Returns the disparity in 1/16 px.
+/// match landing on it, the lowest such `x` on ties; the row is walked
+/// from left to right). Returns the disparity in 1/16 px.
 ///
 /// # Safety
 /// `s` valid for `dp` reads.
@@ -870,10 +1242,7 @@ unsafe fn decide_pixel<L: Lanes>(
     x: usize,
     below: &[u16],
     right: &mut RightWinners,
-    backward: bool,
 ) -> u16 {
-    let d = g.count();
-    let dmin = i32::from(g.band.dmin);
     let uniqueness = params.uniqueness_percent;
     // SAFETY: every offset below is < dp, the caller's bound.
     let at = |k: usize| unsafe { L::load(s.add(k)) };
@@ -915,6 +1284,30 @@ unsafe fn decide_pixel<L: Lanes>(
             + u32::from(best + 1 < dp && sn < below);
         count == near
     };
+    finish_pixel(g, min_cost, best, sp, sn, unique, x, right, false)
+}
+
+/// The end of a pixel's decision, from its minimum sum, the first
+/// disparity index holding it, the sums at the indices either side (where
+/// they lie in the band) and the uniqueness test: enters the match into the
+/// right image's winners (`backward`: the row is walked from right to
+/// left, so that a tie goes to the later pixel) and returns the disparity
+/// in 1/16 px (see [`decide_pixel`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn finish_pixel(
+    g: &Geometry,
+    min_cost: u16,
+    best: usize,
+    sp: u16,
+    sn: u16,
+    unique: bool,
+    x: usize,
+    right: &mut RightWinners,
+    backward: bool,
+) -> u16 {
+    let d = g.count();
+    let dmin = i32::from(g.band.dmin);
     let xr = x - (usize::from(g.band.dmin) + best);
     let held = right.cost[xr];
     let take = unique && (min_cost < held || (backward && min_cost == held));
@@ -1005,7 +1398,6 @@ fn decide_row<L: Lanes>(
                 x,
                 &ws.below,
                 &mut ws.right,
-                false,
             )
         };
     }

@@ -75,6 +75,8 @@ impl Backend {
 pub trait Lanes {
     const N: usize;
     type V: Copy;
+    /// One flag per lane, as a comparison gives it.
+    type M: Copy;
 
     /// # Safety
     /// `p` valid for `N` reads.
@@ -99,6 +101,19 @@ pub trait Lanes {
     fn add(a: Self::V, b: Self::V) -> Self::V;
     fn sub(a: Self::V, b: Self::V) -> Self::V;
     fn min(a: Self::V, b: Self::V) -> Self::V;
+    /// Saturating sub.
+    fn subs(a: Self::V, b: Self::V) -> Self::V;
+    fn and(a: Self::V, b: Self::V) -> Self::V;
+    fn or(a: Self::V, b: Self::V) -> Self::V;
+    /// Every lane shifted left or right by `S` bits.
+    fn shl<const S: i32>(a: Self::V) -> Self::V;
+    fn shr<const S: i32>(a: Self::V) -> Self::V;
+    /// The lanes where `a >= b` (unsigned).
+    fn ge(a: Self::V, b: Self::V) -> Self::M;
+    /// `a` in the lanes of `m`, else `b`.
+    fn select(m: Self::M, a: Self::V, b: Self::V) -> Self::V;
+    /// `acc + 1` in the lanes of `m`, else `acc`.
+    fn count(acc: Self::V, m: Self::M) -> Self::V;
     /// The smallest lane.
     fn hmin(a: Self::V) -> u16;
     /// Lane i takes `cur[i-1]`, lane 0 takes `prev[N-1]`: the value at d-1.
@@ -116,6 +131,19 @@ pub trait Lanes {
     /// # Safety
     /// `right + b * stride` valid for `N` reads, b = 0..4.
     unsafe fn hamming(left: &[Self::V; 4], right: *const u16, stride: usize) -> Self::V;
+    /// A 16 x 16 transpose: row `j` of `dst` (at `dst + j * stride`) takes
+    /// element `j` of every `src[i]`, in order.
+    ///
+    /// # Safety
+    /// Every `src[i]` valid for 16 reads, `dst + j * stride` for 16 writes.
+    unsafe fn transpose16(src: &[*const u16; 16], dst: *mut u16, stride: usize) {
+        for (i, &row) in src.iter().enumerate() {
+            for j in 0..16 {
+                // SAFETY: the caller's contract.
+                unsafe { *dst.add(j * stride + i) = *row.add(j) };
+            }
+        }
+    }
 }
 
 /// Portable reference implementation: plain arrays.
@@ -126,6 +154,7 @@ const SCALAR_N: usize = 16;
 impl Lanes for Scalar {
     const N: usize = SCALAR_N;
     type V = [u16; SCALAR_N];
+    type M = [bool; SCALAR_N];
 
     unsafe fn load(p: *const u16) -> Self::V {
         // SAFETY: the caller guarantees N readable elements.
@@ -159,6 +188,30 @@ impl Lanes for Scalar {
     }
     fn min(a: Self::V, b: Self::V) -> Self::V {
         std::array::from_fn(|i| a[i].min(b[i]))
+    }
+    fn subs(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i].saturating_sub(b[i]))
+    }
+    fn and(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i] & b[i])
+    }
+    fn or(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i] | b[i])
+    }
+    fn shl<const S: i32>(a: Self::V) -> Self::V {
+        a.map(|x| x << S)
+    }
+    fn shr<const S: i32>(a: Self::V) -> Self::V {
+        a.map(|x| x >> S)
+    }
+    fn ge(a: Self::V, b: Self::V) -> Self::M {
+        std::array::from_fn(|i| a[i] >= b[i])
+    }
+    fn select(m: Self::M, a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| if m[i] { a[i] } else { b[i] })
+    }
+    fn count(acc: Self::V, m: Self::M) -> Self::V {
+        std::array::from_fn(|i| acc[i] + u16::from(m[i]))
     }
     fn hmin(a: Self::V) -> u16 {
         a.into_iter().min().unwrap_or(u16::MAX)
@@ -215,6 +268,8 @@ mod x86 {
     impl Lanes for Avx2 {
         const N: usize = 16;
         type V = __m256i;
+        /// All ones in the lanes that are set.
+        type M = __m256i;
 
         #[inline(always)]
         unsafe fn load(p: *const u16) -> __m256i {
@@ -266,6 +321,47 @@ mod x86 {
         fn min(a: __m256i, b: __m256i) -> __m256i {
             // SAFETY: as for splat.
             unsafe { _mm256_min_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn subs(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_subs_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn and(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_and_si256(a, b) }
+        }
+        #[inline(always)]
+        fn or(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_or_si256(a, b) }
+        }
+        #[inline(always)]
+        fn shl<const S: i32>(a: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_slli_epi16::<S>(a) }
+        }
+        #[inline(always)]
+        fn shr<const S: i32>(a: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_srli_epi16::<S>(a) }
+        }
+        #[inline(always)]
+        fn ge(a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat. AVX2 has no unsigned compare: a >= b
+            // exactly where max(a, b) == a.
+            unsafe { _mm256_cmpeq_epi16(_mm256_max_epu16(a, b), a) }
+        }
+        #[inline(always)]
+        fn select(m: __m256i, a: __m256i, b: __m256i) -> __m256i {
+            // SAFETY: as for splat.
+            unsafe { _mm256_blendv_epi8(b, a, m) }
+        }
+        #[inline(always)]
+        fn count(acc: __m256i, m: __m256i) -> __m256i {
+            // SAFETY: as for splat. A set lane is -1.
+            unsafe { _mm256_sub_epi16(acc, m) }
         }
         #[inline(always)]
         fn hmin(a: __m256i) -> u16 {
@@ -342,6 +438,58 @@ mod x86 {
                 )
             }
         }
+        #[inline(always)]
+        unsafe fn transpose16(src: &[*const u16; 16], dst: *mut u16, stride: usize) {
+            // SAFETY: the caller's contract.
+            unsafe { transpose16_avx2(src, dst, stride) }
+        }
+    }
+
+    /// [`Lanes::transpose16`] in 64 shuffles: pairs of 16-bit, then 32-bit,
+    /// then 64-bit units interleaved within each 128-bit half, then the
+    /// halves joined. Only called from functions compiled with AVX2.
+    #[inline(always)]
+    unsafe fn transpose16_avx2(src: &[*const u16; 16], dst: *mut u16, stride: usize) {
+        // SAFETY: the caller's contract; AVX2 is enabled by the caller.
+        unsafe {
+            let mut a = [_mm256_setzero_si256(); 16];
+            for (v, &row) in a.iter_mut().zip(src) {
+                *v = _mm256_loadu_si256(row as *const __m256i);
+            }
+            // t[2i], t[2i + 1]: rows 2i and 2i + 1, columns 0-3 | 8-11 and 4-7 | 12-15.
+            let mut t = [_mm256_setzero_si256(); 16];
+            for i in 0..8 {
+                t[2 * i] = _mm256_unpacklo_epi16(a[2 * i], a[2 * i + 1]);
+                t[2 * i + 1] = _mm256_unpackhi_epi16(a[2 * i], a[2 * i + 1]);
+            }
+            // u[4g + q]: rows 4g..4g + 4, columns 2q, 2q + 1 | 2q + 8, 2q + 9.
+            let mut u = [_mm256_setzero_si256(); 16];
+            for g in 0..4 {
+                u[4 * g] = _mm256_unpacklo_epi32(t[4 * g], t[4 * g + 2]);
+                u[4 * g + 1] = _mm256_unpackhi_epi32(t[4 * g], t[4 * g + 2]);
+                u[4 * g + 2] = _mm256_unpacklo_epi32(t[4 * g + 1], t[4 * g + 3]);
+                u[4 * g + 3] = _mm256_unpackhi_epi32(t[4 * g + 1], t[4 * g + 3]);
+            }
+            // v[8h + c]: rows 8h..8h + 8, column c | c + 8.
+            let mut v = [_mm256_setzero_si256(); 16];
+            for h in 0..2 {
+                for q in 0..4 {
+                    v[8 * h + 2 * q] = _mm256_unpacklo_epi64(u[8 * h + q], u[8 * h + 4 + q]);
+                    v[8 * h + 2 * q + 1] = _mm256_unpackhi_epi64(u[8 * h + q], u[8 * h + 4 + q]);
+                }
+            }
+            for c in 0..8 {
+                let (low, high) = (v[c], v[8 + c]);
+                _mm256_storeu_si256(
+                    dst.add(c * stride) as *mut __m256i,
+                    _mm256_permute2x128_si256(low, high, 0x20),
+                );
+                _mm256_storeu_si256(
+                    dst.add((c + 8) * stride) as *mut __m256i,
+                    _mm256_permute2x128_si256(low, high, 0x31),
+                );
+            }
+        }
     }
 
     /// 32 lanes in a 512-bit register. Only called from functions compiled
@@ -352,6 +500,7 @@ mod x86 {
     impl Lanes for Avx512 {
         const N: usize = 32;
         type V = __m512i;
+        type M = __mmask32;
 
         #[inline(always)]
         unsafe fn load(p: *const u16) -> __m512i {
@@ -397,6 +546,48 @@ mod x86 {
         fn min(a: __m512i, b: __m512i) -> __m512i {
             // SAFETY: as for splat.
             unsafe { _mm512_min_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn subs(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_subs_epu16(a, b) }
+        }
+        #[inline(always)]
+        fn and(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_and_si512(a, b) }
+        }
+        #[inline(always)]
+        fn or(a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_or_si512(a, b) }
+        }
+        // The count in a register: the immediate forms take a u32 constant,
+        // the trait's is an i32 (as AVX2's); the count is folded in.
+        #[inline(always)]
+        fn shl<const S: i32>(a: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_sll_epi16(a, _mm_cvtsi32_si128(S)) }
+        }
+        #[inline(always)]
+        fn shr<const S: i32>(a: __m512i) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_srl_epi16(a, _mm_cvtsi32_si128(S)) }
+        }
+        #[inline(always)]
+        fn ge(a: __m512i, b: __m512i) -> __mmask32 {
+            // SAFETY: as for splat.
+            unsafe { _mm512_cmpge_epu16_mask(a, b) }
+        }
+        #[inline(always)]
+        fn select(m: __mmask32, a: __m512i, b: __m512i) -> __m512i {
+            // SAFETY: as for splat. The blend takes its second operand where m is set.
+            unsafe { _mm512_mask_blend_epi16(m, b, a) }
+        }
+        #[inline(always)]
+        fn count(acc: __m512i, m: __mmask32) -> __m512i {
+            // SAFETY: as for splat.
+            unsafe { _mm512_mask_add_epi16(acc, m, acc, _mm512_set1_epi16(1)) }
         }
         #[inline(always)]
         fn hmin(a: __m512i) -> u16 {
@@ -459,6 +650,12 @@ mod x86 {
                     _mm512_add_epi16(plane(2), plane(3)),
                 )
             }
+        }
+        // The AVX2 one (every AVX-512 CPU has AVX2): a 16 x 16 tile is its size.
+        #[inline(always)]
+        unsafe fn transpose16(src: &[*const u16; 16], dst: *mut u16, stride: usize) {
+            // SAFETY: the caller's contract.
+            unsafe { transpose16_avx2(src, dst, stride) }
         }
     }
 }
