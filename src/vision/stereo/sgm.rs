@@ -510,11 +510,10 @@ unsafe fn one_pass<L: Lanes>(
     let n = L::N;
     let (w, rw) = (g.width, g.roi_width());
     let steps = rw + n - 1;
-    let out_rows = out.len() / w;
-    let decides = |r: usize| {
-        let y = y_start + r;
-        r < rows && y >= out_start && y - out_start < out_rows
-    };
+    // Band rows [first, end) are decided; those above only warm up the
+    // vertical paths.
+    let first = out_start - y_start;
+    let end = (first + out.len() / w).min(rows);
     let wf = &mut ws.wave;
     for (t, lanes) in wf.active[..steps * n].chunks_exact_mut(n).enumerate() {
         for (i, lane) in lanes.iter_mut().enumerate() {
@@ -529,26 +528,27 @@ unsafe fn one_pass<L: Lanes>(
     for r0 in (0..rows).step_by(n) {
         skew_block::<L>(g, ws, image, r0, rows, y_start);
         let wf = &mut ws.wave;
-        for (i, right) in wf.rights[..n].iter_mut().enumerate() {
-            if decides(r0 + i) {
-                let y = y_start + r0 + i - out_start;
-                out[y * w..(y + 1) * w].fill(INVALID_DISPARITY);
-                right.reset();
-            }
+        // The block's decided lanes, and their rows of `out`.
+        let decided = first.clamp(r0, r0 + n) - r0..end.clamp(r0, r0 + n) - r0;
+        let out_row = |i: usize| (r0 + i - first) * w;
+        for i in decided.clone() {
+            out[out_row(i)..out_row(i) + w].fill(INVALID_DISPARITY);
+            wf.rights[i].reset();
         }
         // SAFETY: the caller's contract; the block's buffers are filled.
         unsafe {
             forward_block::<L>(g, params, wf);
-            backward_block::<L>(g, params, wf, &ws.below, r0, &decides, |i, x, d16| {
-                let y = y_start + r0 + i - out_start;
-                out[y * w + x] = d16;
+            backward_block::<L>(g, params, wf, &ws.below, decided.clone(), |i, x, d16| {
+                out[out_row(i) + x] = d16;
             });
         }
-        for (i, right) in wf.rights[..n].iter().enumerate() {
-            if decides(r0 + i) {
-                let y = y_start + r0 + i - out_start;
-                lr_check(g, params, right, &mut out[y * w..(y + 1) * w]);
-            }
+        for i in decided {
+            lr_check(
+                g,
+                params,
+                &wf.rights[i],
+                &mut out[out_row(i)..out_row(i) + w],
+            );
         }
     }
 }
@@ -832,8 +832,8 @@ unsafe fn forward_block<L: Lanes>(g: &Geometry, params: &StereoParams, wf: &mut 
 
 /// The sweep back over one block: the right-to-left path, the complete
 /// sums and each pixel's decision, handed to `emit` (lane, image column,
-/// disparity in 1/16 px) for the rows that `decides` names; right to left
-/// along every row, as the right image's winners need.
+/// disparity in 1/16 px) for the lanes in `decided`; right to left along
+/// every row, as the right image's winners need.
 ///
 /// # Safety
 /// The CPU supports the instructions of `L`; [`forward_block`] ran.
@@ -844,8 +844,7 @@ unsafe fn backward_block<L: Lanes>(
     params: &StereoParams,
     wf: &mut Wavefront,
     below: &[u16],
-    r0: usize,
-    decides: &impl Fn(usize) -> bool,
+    decided: std::ops::Range<usize>,
     mut emit: impl FnMut(usize, usize, u16),
 ) {
     let n = L::N;
@@ -899,33 +898,33 @@ unsafe fn backward_block<L: Lanes>(
             }
             let [mins, bests, sps, sns, counts] = &mut lanes;
             // Unique: no sum at least two disparities away from the best
-            // below `ceil(min * 100 / (100 - u))` (see `decide_pixel`).
-            let bound = |min: u16| below.get(usize::from(min)).copied().unwrap_or(u16::MAX);
+            // below `ceil(min * 100 / (100 - u))` (see `decide_pixel`), that
+            // is, all but the best and its neighbours (where they are below)
+            // at or above it. `sp` and `sn` are u16::MAX where the best has
+            // no neighbour in the band, so they count as at or above.
             if params.uniqueness_percent != 0 {
                 for (c, &m) in counts.iter_mut().zip(mins.iter()).take(n) {
-                    *c = bound(m);
+                    *c = below.get(usize::from(m)).copied().unwrap_or(u16::MAX);
                 }
                 let bounds = L::load(counts.as_ptr());
-                let mut at_least = zero;
+                let mut at_least = L::splat(3);
                 for k in 0..d {
                     at_least = L::count(at_least, L::ge(L::load(sums.add(k * n)), bounds));
                 }
-                L::store(counts.as_mut_ptr(), at_least);
-            }
-            // The lanes whose pixel lies in the ROI, right to left in every row.
-            for i in t.saturating_sub(rw - 1)..n.min(t + 1) {
-                if !decides(r0 + i) {
-                    continue;
+                let mut near_at_least = L::splat(d as u16);
+                for v in [min, sp, sn] {
+                    near_at_least = L::count(near_at_least, L::ge(v, bounds));
                 }
+                // at_least + 3 - near_at_least == d, without a wrap.
+                let unique = L::ge(at_least, near_at_least);
+                L::store(counts.as_mut_ptr(), L::select(unique, L::splat(1), zero));
+            }
+            // The decided lanes whose pixel lies in the ROI, right to left
+            // in every row.
+            for i in t.saturating_sub(rw - 1).max(decided.start)..(t + 1).min(decided.end) {
                 let (min_cost, best) = (mins[i], usize::from(bests[i]));
                 let (sp, sn) = (sps[i], sns[i]);
-                let unique = params.uniqueness_percent == 0 || {
-                    let below = bound(min_cost);
-                    let near = u32::from(min_cost < below)
-                        + u32::from(best > 0 && sp < below)
-                        + u32::from(best + 1 < d && sn < below);
-                    d as u32 - u32::from(counts[i]) == near
-                };
+                let unique = params.uniqueness_percent == 0 || counts[i] != 0;
                 let x = g.roi.x0 + t - i;
                 let d16 = finish_pixel(
                     g,
