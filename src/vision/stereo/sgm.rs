@@ -399,13 +399,14 @@ pub unsafe fn match_band<L: Lanes>(
 /// The buffers of [`one_pass`], sized for blocks of [`MAX_LANES`] rows
 /// (a backend with fewer lanes uses a part of each).
 #[derive(Default)]
-pub struct Wavefront {
+struct Wavefront {
     /// Per census plane and step `t`, lane `i`: the left code of block row
-    /// `i` at ROI column `t - i` (0 outside the ROI).
+    /// `i` at ROI column `t - i`, where that lies in the ROI (see
+    /// [`skew_block`]).
     left_codes: Vec<u16>,
     /// Per census plane and index `s`, lane `i`: the right code of block
-    /// row `i` at image column `x0 - dmax + 1 + s - i` (0 outside the
-    /// image); step `t` at band disparity `k` reads `s = t + D - 1 - k`.
+    /// row `i` at image column `x0 - dmax + 1 + s - i`, where an active lane
+    /// reads it: step `t` at band disparity `k` reads `s = t + D - 1 - k`.
     right_codes: Vec<u16>,
     /// Per step `t` from -2, lanes `j = 0..=N`: the grey level of block
     /// row `j - 1` at ROI column `t + 1 - j`, clamped into the image: lanes
@@ -413,9 +414,9 @@ pub struct Wavefront {
     grey: Vec<u16>,
     /// Per step, u16::MAX in the lanes whose pixel lies in the ROI, else 0.
     active: Vec<u16>,
-    /// Per step and disparity: the sum of the three forward paths,
-    /// shifted up by [`COST_BITS`], or the cost (all three are at most
-    /// 255, so the sum fits the 10 bits left).
+    /// Per step and disparity: the sum of the three forward paths shifted
+    /// up by [`COST_BITS`], the cost in the bits below (each path is at
+    /// most 255, so the sum fits the 10 bits left).
     packed: Vec<u16>,
     /// Rings of path costs (see [`ring_at`]): the path from above at the
     /// last two steps, the one from above-left at the last three, each
@@ -485,8 +486,9 @@ impl Wavefront {
 /// is a lane-wise running minimum, not a reduction inside a vector. The
 /// decision is lane-wise too (the first minimum, its neighbours and the
 /// uniqueness count), up to the scalar parabola and the right image's
-/// winners. The arithmetic is that of the per-pixel kernel `steps` (same
-/// recurrences, the same integers), so the output is the same.
+/// winners. The arithmetic is that of [`steps`], which the two-pass kernel
+/// runs per pixel (the same recurrences on the same integers), so the
+/// output is that of a per-pixel kernel.
 ///
 /// The one-lane shifts are unaligned loads: each vector of the paths from
 /// above is stored after a guard element that holds lane 0's predecessor,
@@ -896,17 +898,17 @@ unsafe fn backward_block<L: Lanes>(
             for (lane, v) in lanes.iter_mut().zip([min, best, sp, sn]) {
                 L::store(lane.as_mut_ptr(), v);
             }
-            let [mins, bests, sps, sns, counts] = &mut lanes;
+            let [mins, bests, sps, sns, uniques] = &mut lanes;
             // Unique: no sum at least two disparities away from the best
             // below `ceil(min * 100 / (100 - u))` (see `decide_pixel`), that
             // is, all but the best and its neighbours (where they are below)
             // at or above it. `sp` and `sn` are u16::MAX where the best has
             // no neighbour in the band, so they count as at or above.
             if params.uniqueness_percent != 0 {
-                for (c, &m) in counts.iter_mut().zip(mins.iter()).take(n) {
-                    *c = below.get(usize::from(m)).copied().unwrap_or(u16::MAX);
+                for (u, &m) in uniques.iter_mut().zip(mins.iter()).take(n) {
+                    *u = below.get(usize::from(m)).copied().unwrap_or(u16::MAX);
                 }
-                let bounds = L::load(counts.as_ptr());
+                let bounds = L::load(uniques.as_ptr());
                 let mut at_least = L::splat(3);
                 for k in 0..d {
                     at_least = L::count(at_least, L::ge(L::load(sums.add(k * n)), bounds));
@@ -915,16 +917,18 @@ unsafe fn backward_block<L: Lanes>(
                 for v in [min, sp, sn] {
                     near_at_least = L::count(near_at_least, L::ge(v, bounds));
                 }
-                // at_least + 3 - near_at_least == d, without a wrap.
+                // Unique where the sums below the bound are just the near
+                // ones below it: d - (at_least - 3) == 3 - (near_at_least - d).
+                // The near ones are some of those below, so `>=` says `==`.
                 let unique = L::ge(at_least, near_at_least);
-                L::store(counts.as_mut_ptr(), L::select(unique, L::splat(1), zero));
+                L::store(uniques.as_mut_ptr(), L::select(unique, L::splat(1), zero));
             }
             // The decided lanes whose pixel lies in the ROI, right to left
             // in every row.
             for i in t.saturating_sub(rw - 1).max(decided.start)..(t + 1).min(decided.end) {
                 let (min_cost, best) = (mins[i], usize::from(bests[i]));
                 let (sp, sn) = (sps[i], sns[i]);
-                let unique = params.uniqueness_percent == 0 || counts[i] != 0;
+                let unique = params.uniqueness_percent == 0 || uniques[i] != 0;
                 let x = g.roi.x0 + t - i;
                 let d16 = finish_pixel(
                     g,
