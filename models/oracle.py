@@ -15,7 +15,8 @@ never be taught, however large it is.
 `--grid-scale` makes the grid S times finer than the model's output (2: the
 input's resolution), `--min-area` changes the size rule: what a finer
 output would buy. It also counts the faces that the truth shows in pieces
-(cut by a cube lying across them), which a connected mask cannot cover.
+(cut by a cube lying across them): a connected mask covers only one piece,
+and the others become false detections.
 """
 
 import argparse
