@@ -127,6 +127,9 @@ struct Axis {
     /// The surface beyond the low / high side is higher than the face
     /// (along more lanes than beyond the other side).
     hidden: [bool; 2],
+    /// A higher surface lies beyond either side along at least one lane:
+    /// something can hide part of the face along this axis.
+    cut: bool,
     /// The low and high borders where the profile falls to half its
     /// median, mm from the fused centre ([`Profile::core`]).
     core: [f32; 2],
@@ -315,6 +318,7 @@ impl FaceExtent {
             lo: f32::INFINITY,
             hi: f32::NEG_INFINITY,
             hidden: [false; 2],
+            cut: false,
             core: [0.0; 2],
             line: [None; 2],
             reach: [f32::INFINITY, f32::NEG_INFINITY],
@@ -442,6 +446,7 @@ impl FaceExtent {
                     .count()
             });
             a.hidden = [higher[0] > higher[1], higher[1] > higher[0]];
+            a.cut = higher[0] + higher[1] > 0;
         }
         Some(FaceExtent {
             axes,
@@ -463,6 +468,14 @@ impl FaceExtent {
             lengths_mm: [self.length(0), self.length(1)],
             mask_mm2: self.mask_mm2,
         }
+    }
+
+    /// Whether the face shows less than `edge_mm` along an axis with no
+    /// higher surface beyond either side. Only a higher surface hides part
+    /// of a face, so such a face contradicts its own depths: they, or its
+    /// mask, are not the face's (or the segmenter found only part of it).
+    pub fn cut_by_nothing(&self, edge_mm: f32) -> bool {
+        (0..2).any(|k| self.length(k) < edge_mm - SHORT_MM && !self.axes[k].cut)
     }
 
     /// The face's measured size: its longer visible extent, a lower bound
@@ -548,6 +561,17 @@ mod tests {
         borders: [Option<f32>; 4],
         edge_mm: f32,
     ) -> ([f32; 2], [f32; 2]) {
+        let (extent, truth) = extent_of(extra, blind, cover, borders);
+        (extent.whole_centre(edge_mm), truth)
+    }
+
+    /// The extent [`centre_with_lines`] measures, and the true centre.
+    fn extent_of(
+        extra: impl Fn(u32, u32) -> bool,
+        blind: impl Fn(u32, u32) -> bool,
+        cover: impl Fn(u32, u32) -> Option<f32>,
+        borders: [Option<f32>; 4],
+    ) -> (FaceExtent, [f32; 2]) {
         let cam = DownCamera::standard();
         let d = cam.disp16(Z_MM).round() as u16;
         let square = |u: u32, v: u32| (579..=621).contains(&u) && (479..=521).contains(&v);
@@ -601,7 +625,7 @@ mod tests {
         let extent =
             FaceExtent::measure(&face, 0.0, &lines, 10.0, &mask, &disparity, &cam).unwrap();
         let truth = cam.point(600.0, 500.0, d).unwrap();
-        (extent.whole_centre(edge_mm), [truth[0], truth[1]])
+        (extent, [truth[0], truth[1]])
     }
 
     fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
@@ -637,6 +661,23 @@ mod tests {
         assert!(!whole([6.2, 6.3], 30.0));
         // Sides of a face, area of more than a face (a neighbour merged).
         assert!(!whole([5.9, 5.9], 40.0));
+    }
+
+    /// A face short of its edge is explained by a higher surface beyond
+    /// the short side, and by nothing where the mask just ends there.
+    #[test]
+    fn a_short_face_is_cut_by_a_higher_surface_or_by_nothing() {
+        let none = |_: u32, _: u32| false;
+        let (whole, _) = extent_of(none, none, |_, _| None, [None; 4]);
+        assert!(!whole.cut_by_nothing(10.0));
+        // A cube at 20 mm over the face's lower half.
+        let cover = |_: u32, v: u32| (v > 500).then_some(2.0 * Z_MM);
+        let (hidden, _) = extent_of(none, none, cover, [None; 4]);
+        assert!(!hidden.cut_by_nothing(10.0));
+        // The same half missing from the mask, the stage beyond it.
+        let missing = |_: u32, v: u32| (v > 500).then_some(0.0);
+        let (part, _) = extent_of(none, none, missing, [None; 4]);
+        assert!(part.cut_by_nothing(10.0));
     }
 
     /// The mask spills a wedge 8 rows deep (2 mm) below the face, at the

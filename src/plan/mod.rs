@@ -30,6 +30,16 @@ pub enum Tool {
     Suction(SuctionParams),
 }
 
+impl Tool {
+    /// Largest face tilt the tool can still take, degrees.
+    pub fn max_tilt_deg(&self) -> f32 {
+        match self {
+            Tool::Gripper(g) => g.max_tilt_deg,
+            Tool::Suction(s) => s.max_tilt_deg,
+        }
+    }
+}
+
 /// Everything the plan stage is configured with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanParams {
@@ -259,6 +269,35 @@ impl Planner {
                 _ => None,
             };
             let edge_mm = self.edge_of(inst, face.as_ref(), extent.as_ref());
+            // A face cut short by nothing, tilted past the tool's limit at a
+            // height between layers, is a surface the matcher invented over a
+            // low-texture sliver (docs/plan-bench.md, session 15). No one of
+            // the three is reason enough: the segmenter finds some faces only
+            // in part, and a sliver's plane fit tilts 15-20 deg on faces at
+            // their right height; a cube leaning on the pile shows a real
+            // tilted face between layers, but whole or cut by its occluder.
+            let limit_deg = self.params.tool.max_tilt_deg();
+            let uncut = match (&face, &extent) {
+                (Some(f), Some(e))
+                    if f.tilt_deg > limit_deg
+                        && between_layers(f.z_mm, edge_mm)
+                        && e.cut_by_nothing(edge_mm) =>
+                {
+                    Some(DepthFlag::TiltedUncut {
+                        z_mm: f.z_mm,
+                        tilt_deg: f.tilt_deg,
+                        limit_deg,
+                    })
+                }
+                _ => None,
+            };
+            let (face, extent, angle_deg) = match uncut {
+                Some(flag) => {
+                    depth = FaceDepth::Flagged(flag);
+                    (None, None, None)
+                }
+                None => (face, extent, angle_deg),
+            };
             // The tool goes to the whole face's centre, not the centroid of
             // its visible part.
             if let (FaceDepth::Fused(face), Some(extent)) = (&mut depth, &extent) {
@@ -409,6 +448,12 @@ fn obstacle(
             })
         }
     }
+}
+
+/// Whether a face at `z_mm` lies further than [`centre::ON_FACE_MM`] from
+/// every layer of cubes of edge `edge_mm` lying flat on each other.
+fn between_layers(z_mm: f32, edge_mm: f32) -> bool {
+    (z_mm - layer_of(z_mm, edge_mm) as f32 * edge_mm).abs() > centre::ON_FACE_MM
 }
 
 /// Mask pixels this close to the target's mask may belong to the target
@@ -651,6 +696,47 @@ pub(crate) mod tests {
             "not the face's depth: 4.0 mm above the stage, no top face under 5.0"
         );
         assert_eq!(plan.choice.picked(), Some(0));
+    }
+
+    /// A strip 12 px wide of a square (the segmenter found only part of the
+    /// face), nothing higher around it, its depths on a plane that rises
+    /// 27 deg towards +u from `z_mm` at its left border.
+    fn tilted_strip_plan(z_mm: f32) -> Plan {
+        let cam = DownCamera::standard();
+        let (image, mut disp, mut instances) = scene(&[(600.0, 500.0, 40.0, 0.0, z_mm)]);
+        let whole = instances[0].mask.clone();
+        let x0 = whole.bbox().x0;
+        instances[0].mask = Mask::from_fn(whole.bbox(), |x, y| whole.contains(x, y) && x < x0 + 12);
+        let rise_per_px = 0.24 * 27f32.to_radians().tan();
+        for (x, y) in instances[0].mask.pixels() {
+            let z = z_mm + (x - x0) as f32 * rise_per_px;
+            disp[y as usize * 1280 + x as usize] = cam.disp16(z).round() as u16;
+        }
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        plan_of(&image, &disp, &instances, params)
+    }
+
+    /// Between layers the strip is a surface the matcher invented; on a
+    /// layer it is a face found in part whose plane fit tilts, and keeps
+    /// its depth (too tilted for the gripper to take).
+    #[test]
+    fn a_tilted_part_face_between_layers_is_not_given_its_depth() {
+        let invented = tilted_strip_plan(11.5);
+        assert!(
+            matches!(
+                invented.rows[0].depth,
+                FaceDepth::Flagged(DepthFlag::TiltedUncut { .. })
+            ),
+            "{:?}",
+            invented.rows[0].depth
+        );
+        let on_layer = tilted_strip_plan(9.4);
+        let face = on_layer.rows[0].face().expect("a depth on the layer");
+        assert_eq!(on_layer.rows[0].layer, Some(1));
+        assert!(face.tilt_deg > 15.0, "{face:?}");
     }
 
     /// Two squares at 10 mm, turned 30 deg and nearly touching; with

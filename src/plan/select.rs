@@ -88,6 +88,14 @@ impl fmt::Display for Why {
                 f,
                 "not the face's depth: {z_mm:.1} mm above the stage, no top face under {min_mm:.1}"
             ),
+            Why::NoDepth(DepthFlag::TiltedUncut {
+                z_mm,
+                tilt_deg,
+                limit_deg,
+            }) => write!(
+                f,
+                "not the face's depth: {z_mm:.1} mm, between layers, tilted {tilt_deg:.0} deg (limit {limit_deg:.0}), on a face that nothing higher cuts short"
+            ),
             Why::NoDepth(DepthFlag::OnNeighboursFace { no }) => {
                 write!(f, "not the face's depth: its depths lie on {no}")
             }
@@ -236,10 +244,7 @@ pub fn status(row: &Row, tool: &Tool) -> Status {
             return Status::Unpickable(Why::NoDepth(flag))
         }
     };
-    let limit_deg = match tool {
-        Tool::Gripper(g) => g.max_tilt_deg,
-        Tool::Suction(s) => s.max_tilt_deg,
-    };
+    let limit_deg = tool.max_tilt_deg();
     if let Tool::Gripper(g) = tool {
         if !g.fits(row.edge_mm) {
             return Status::Unpickable(Why::ToolDoesNotFit);

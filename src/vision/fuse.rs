@@ -206,6 +206,16 @@ pub enum DepthFlag {
     /// mask spills over it: they are that workpiece's (set by the plan,
     /// which knows the faces' squares; see [`crate::plan::spill`]).
     OnNeighboursFace { no: u32 },
+    /// The depths lie on a plane tilted past the tool's limit, at a height
+    /// between two layers, and the face shows less than its edge along an
+    /// axis that no higher surface cuts short: a surface the matcher drew
+    /// over a sliver of low texture, not the face (set by the plan; see
+    /// [`crate::plan::centre::FaceExtent::cut_by_nothing`]).
+    TiltedUncut {
+        z_mm: f32,
+        tilt_deg: f32,
+        limit_deg: f32,
+    },
 }
 
 /// Outcome of fusing one instance.
