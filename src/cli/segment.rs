@@ -264,7 +264,7 @@ pub struct BenchArgs {
     #[arg(long)]
     pub min_score: Option<f32>,
     /// Write an overlay of every image with a missed or spurious face here,
-    /// and list those faces on stdout.
+    /// under the image's own file name, and list those faces on stdout.
     #[arg(long)]
     pub failures: Option<PathBuf>,
 }
@@ -696,7 +696,12 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                 println!("image {} ({}):{notes}", img.id, img.file_name);
                 std::fs::create_dir_all(fail_dir)
                     .with_context(|| format!("creating {}", fail_dir.display()))?;
-                let out = fail_dir.join(format!("{:06}.png", img.id));
+                // Named as the image it overlays, so that the two are found
+                // side by side (ids count from 1, the file names from 0).
+                let name = Path::new(&img.file_name)
+                    .file_name()
+                    .with_context(|| format!("image {} has no file name", img.id))?;
+                let out = fail_dir.join(name);
                 overlay(&image, &seg)
                     .save(&out)
                     .with_context(|| format!("writing {}", out.display()))?;
