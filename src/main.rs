@@ -42,6 +42,37 @@ enum Command {
     Twin(cli::twin::Args),
 }
 
+impl Command {
+    /// Whether the command prints a report and ends, rather than running a
+    /// cell process (controller, camera, twin, service checks, the demo).
+    fn is_report(&self) -> bool {
+        matches!(
+            self,
+            Command::Calib(_)
+                | Command::Config(_)
+                | Command::Console(_)
+                | Command::Dobot(_)
+                | Command::Replay(_)
+                | Command::Segment(_)
+                | Command::Stereo(_)
+                | Command::Plan(_)
+                | Command::Bench(_)
+        )
+    }
+}
+
+/// Let a report end quietly when its reader goes away, as other Unix tools
+/// do (`pickcell bench plan ... | head`): Rust ignores SIGPIPE, so the next
+/// `println!` would panic with a backtrace instead. The cell's processes
+/// keep it ignored: a peer that goes away is an error they handle.
+fn die_of_sigpipe() {
+    // SAFETY: called at the start of main, before any thread exists, with
+    // the default disposition, which needs no handler.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Logs go to stderr: readable text on a terminal; under systemd
 /// (JOURNAL_STREAM set) plain lines without colour or time, which journald
 /// stamps itself. RUST_LOG overrides the level (default info).
@@ -77,6 +108,9 @@ fn report(err: &anyhow::Error) -> String {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    if cli.command.is_report() {
+        die_of_sigpipe();
+    }
     init_logging();
     let result = match cli.command {
         Command::Calib(args) => cli::calib::run(args),

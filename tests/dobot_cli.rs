@@ -201,3 +201,23 @@ fn every_subcommand_has_help() {
         assert!(stdout(&out).contains("Usage"), "{args:?}");
     }
 }
+
+/// A technician pipes a report into `head`, which goes away early: the tool
+/// dies of SIGPIPE, as other Unix tools do, without a panic and backtrace.
+#[test]
+fn a_report_whose_reader_is_gone_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_pickcell"))
+        .args(["dobot", "encode", "get-pose"])
+        .stdout(writer)
+        .output()
+        .expect("run pickcell");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{out:?}");
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
