@@ -223,6 +223,7 @@ impl Planner {
             .reduce(f32::min)
             .unwrap_or(CubeClass::Edge5.edge_mm())
             / 2.0;
+        let limit_deg = self.params.tool.max_tilt_deg();
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
             let mut depth = self.fuser.fuse(inst, disparity, map)?;
             if let FaceDepth::Fused(face) = depth {
@@ -276,7 +277,6 @@ impl Planner {
             // in part, and a sliver's plane fit tilts 15-20 deg on faces at
             // their right height; a cube leaning on the pile shows a real
             // tilted face between layers, but whole or cut by its occluder.
-            let limit_deg = self.params.tool.max_tilt_deg();
             let uncut = match (&face, &extent) {
                 (Some(f), Some(e))
                     if f.tilt_deg > limit_deg
