@@ -10,11 +10,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use calib::StereoRig;
+use twin::arm::tool::{gripper_pick, suction_pick, tool_frame, Miss, ToolGeometry};
 use twin::render::output::render_pair;
 use twin::render::{Eye, RenderConfig, Renderer};
 use twin::world::World;
 
+use crate::cell::{Pose, ToolKind};
 use crate::config::Config;
+use crate::controller::perceiver::PickGeometry;
+use crate::controller::tool_of;
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
 use crate::plan::select::{self, Choice};
 use crate::plan::{overlay, table, Plan, Planner};
@@ -238,6 +242,8 @@ pub struct SceneScore {
     pub matches: Vec<Match>,
     /// The plan row chosen for picking, if the plan chose one.
     pub picked_row: Option<usize>,
+    /// What the twin's tool takes at that pick ([`Evaluator::try_pick`]).
+    pub trial: Option<Result<u32, Miss>>,
 }
 
 impl SceneScore {
@@ -306,6 +312,7 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         detections: found.len(),
         matches,
         picked_row,
+        trial: None,
     }
 }
 
@@ -441,6 +448,8 @@ pub struct Evaluator {
     /// The configured workpiece edge (the stereo-alone baseline's layer
     /// height).
     edge_mm: f32,
+    /// Where the cell puts the tool for a chosen pick.
+    grasp: PickGeometry,
 }
 
 impl Evaluator {
@@ -459,6 +468,7 @@ impl Evaluator {
         ];
         let perception = Perception::new(&rig, settings, model)
             .with_context(|| format!("setting up perception with model {}", model.display()))?;
+        let grasp = PickGeometry::new(config, &rig, tool_of(config));
         let renderer = Renderer::new(rig, RenderConfig::default());
         Ok(Evaluator {
             renderer,
@@ -466,6 +476,39 @@ impl Evaluator {
             planners,
             min_pixels,
             edge_mm: config.workpiece.edge_mm as f32,
+            grasp,
+        })
+    }
+
+    /// Where the cell puts the tool for the last scene's chosen pick.
+    pub fn pick_pose(&self) -> Option<Pose> {
+        Self::grasp_pose(&self.grasp, self.perception.plan())
+    }
+
+    fn grasp_pose(grasp: &PickGeometry, plan: &Plan) -> Option<Pose> {
+        let Choice::Pick(pick) = &plan.choice else {
+            return None;
+        };
+        grasp.grasp_pose(&plan.rows[pick.row], pick.turn)
+    }
+
+    /// The chosen pick tried on the true scene: the twin's tool at the pose
+    /// the cell commands for it ([`PickGeometry::grasp_pose`]), judged by the
+    /// twin's own grasp rules, which the demo's arm follows too. Jaws that
+    /// would sweep into a neighbour give `Miss::Blocked`.
+    fn try_pick(&self, world: &World, plan: &Plan) -> Option<Result<u32, Miss>> {
+        let pose = Self::grasp_pose(&self.grasp, plan)?;
+        let mm = |um: i32| f64::from(um) / 1000.0;
+        let frame = tool_frame(
+            mm(pose.x_um),
+            mm(pose.y_um),
+            mm(pose.z_um) - self.grasp.stage_z_mm,
+            mm(pose.r_mdeg),
+        );
+        let g = ToolGeometry::default();
+        Some(match self.grasp.tool {
+            ToolKind::Gripper => gripper_pick(world, &frame, &g),
+            ToolKind::Suction => suction_pick(world, &frame, &g),
         })
     }
 
@@ -515,7 +558,8 @@ impl Evaluator {
             self.perception.left_remap(),
             &pair.truth.top_face,
         );
-        let chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
+        let mut chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
+        chain.trial = self.try_pick(world, plan);
         let (w, h) = self.perception.size();
         let image =
             GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
@@ -648,8 +692,25 @@ pub struct Summary {
     /// xy and angle error of the chosen picks that matched a cube.
     pub xy_pick: Vec<f32>,
     pub angle_pick: Vec<f32>,
+    /// Chosen picks the twin's tool took: the cube the pick matched, or
+    /// another one.
+    pub trials_taken: usize,
+    pub trials_other_cube: usize,
+    /// Chosen picks the twin's tool missed, by reason.
+    pub trial_misses: std::collections::BTreeMap<&'static str, usize>,
     pub times: Vec<Duration>,
     pub stages: Vec<StageTimes>,
+}
+
+fn miss_reason(miss: &Miss) -> &'static str {
+    match miss {
+        Miss::NothingThere => "nothing there",
+        Miss::OffCentre { .. } => "off centre",
+        Miss::Tilted { .. } => "tilted",
+        Miss::Misaligned { .. } => "misaligned",
+        Miss::TooWide { .. } => "too wide",
+        Miss::Blocked { .. } => "jaws blocked by a neighbour",
+    }
 }
 
 /// n, mean, median, 95th percentile and maximum of `v`.
@@ -720,6 +781,12 @@ impl Summary {
                     self.angle_pick.extend(m.angle_error_deg());
                 }
             }
+        }
+        match &s.trial {
+            None => {}
+            Some(Ok(id)) if s.pick().is_some_and(|m| m.truth.id == *id) => self.trials_taken += 1,
+            Some(Ok(_)) => self.trials_other_cube += 1,
+            Some(Err(miss)) => *self.trial_misses.entry(miss_reason(miss)).or_default() += 1,
         }
     }
 
@@ -835,6 +902,17 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
     println!(
         "picks: {} of {} plans chose one; {} matched no visible cube, {} had the wrong layer",
         chain.picks, chain.scenes, chain.picks_unmatched, chain.picks_wrong_layer
+    );
+    let misses: Vec<String> = chain
+        .trial_misses
+        .iter()
+        .map(|(why, n)| format!("{n} {why}"))
+        .collect();
+    println!(
+        "picks tried on the true scene (the twin's grasp rules, at the pose the cell commands): {} taken, {} took another cube, missed: {}",
+        chain.trials_taken,
+        chain.trials_other_cube,
+        if misses.is_empty() { "none".to_string() } else { misses.join(", ") }
     );
     let stage = |f: fn(&StageTimes) -> Duration| {
         let mut v: Vec<f32> = chain.stages.iter().map(|t| ms(f(t)) as f32).collect();
@@ -966,6 +1044,16 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                             if m.row.is_some() && m.row == result.chain.picked_row { " PICKED" } else if m.centre_measured { "" } else { " (pose not reported)" }
                         );
                     }
+                }
+                if let (Some(Err(miss)), Some(pose)) = (&result.chain.trial, eval.pick_pose()) {
+                    println!(
+                        "  chosen pick (row {:?}) tried in the twin at x {:.1}, y {:.1}, z {:.1} mm (arm frame), r {:.1} deg: {miss:?}",
+                        result.chain.picked_row.map(|r| r + 1),
+                        f64::from(pose.x_um) / 1000.0,
+                        f64::from(pose.y_um) / 1000.0,
+                        f64::from(pose.z_um) / 1000.0,
+                        f64::from(pose.r_mdeg) / 1000.0,
+                    );
                 }
                 let mut one = Summary::default();
                 one.add(&result.chain);

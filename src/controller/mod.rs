@@ -5,7 +5,7 @@
 
 mod arm_link;
 mod console;
-mod perceiver;
+pub(crate) mod perceiver;
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
@@ -65,7 +65,7 @@ pub struct Summary {
     pub plans: Vec<Vec<Face>>,
 }
 
-fn tool_of(config: &Config) -> ToolKind {
+pub(crate) fn tool_of(config: &Config) -> ToolKind {
     match config.arm.end_effector {
         config::EndEffector::Gripper => ToolKind::Gripper,
         config::EndEffector::Suction => ToolKind::Suction,
@@ -405,16 +405,7 @@ fn spawn_perceiver(
 ) -> anyhow::Result<std::thread::JoinHandle<()>> {
     let subscriber = crate::camera::subscriber::StereoSubscriber::new(&config.ipc.service)?;
     let perception = Perception::new(rig, PerceptionSettings::from_config(config, rig), model)?;
-    let geometry = PickGeometry {
-        tool,
-        stage_z_mm: rig.stage_z_mm,
-        grasp_depth_mm: match tool {
-            ToolKind::Suction => 0.0,
-            ToolKind::Gripper => config.workpiece.edge_mm / 2.0,
-        },
-        same_workpiece_mm: config.workpiece.position_tolerance_mm,
-        edge_mm: config.workpiece.edge_mm,
-    };
+    let geometry = PickGeometry::new(config, rig, tool);
     let perceiver = Perceiver {
         subscriber,
         perception,

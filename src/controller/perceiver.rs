@@ -5,12 +5,16 @@
 use std::sync::mpsc::{Receiver, Sender};
 use std::time::Duration;
 
+use calib::StereoRig;
+
 use crate::camera::frame::PixelFormat;
 use crate::camera::subscriber::{FrameSample, StereoSubscriber};
 use crate::cell::{NoPickReason, PickTarget, Pose, Stage, ToolKind};
+use crate::config::Config;
 use crate::perception::{Perception, StageTimes};
+use crate::plan::contacts::Turn;
 use crate::plan::select::{Choice, NoPick};
-use crate::plan::{table, Plan};
+use crate::plan::{table, Plan, Row};
 
 /// What the control loop asks of the perception thread.
 // `Plan` carries its bounded skip list by value (256 bytes): a job is sent
@@ -84,6 +88,39 @@ pub struct PickGeometry {
     /// Two faces closer than this are the same workpiece (Verify).
     pub same_workpiece_mm: f64,
     pub edge_mm: f64,
+}
+
+impl PickGeometry {
+    pub fn new(config: &Config, rig: &StereoRig, tool: ToolKind) -> PickGeometry {
+        PickGeometry {
+            tool,
+            stage_z_mm: rig.stage_z_mm,
+            grasp_depth_mm: match tool {
+                ToolKind::Suction => 0.0,
+                ToolKind::Gripper => config.workpiece.edge_mm / 2.0,
+            },
+            same_workpiece_mm: config.workpiece.position_tolerance_mm,
+            edge_mm: config.workpiece.edge_mm,
+        }
+    }
+
+    /// Where the tool takes the chosen row, in the arm's frame: over the
+    /// face's centre, the grasp depth below it, and turned to the jaw
+    /// orientation whose turn the plan checked for contacts (`turn`). The
+    /// face's own angle is a quarter turn off for the other pair of sides,
+    /// where the jaws can meet the neighbour the plan turned away from. The
+    /// cup, which fits any turn, keeps the face's angle.
+    pub fn grasp_pose(&self, row: &Row, turn: Option<(Turn, f32)>) -> Option<Pose> {
+        let face = row.face()?;
+        let z = self.stage_z_mm + f64::from(face.z_mm) - self.grasp_depth_mm;
+        let r = turn.map_or(row.angle_deg.unwrap_or(0.0), |(_, jaw_deg)| jaw_deg);
+        Some(Pose {
+            x_um: um(f64::from(face.centre_mm[0])),
+            y_um: um(f64::from(face.centre_mm[1])),
+            z_um: um(z),
+            r_mdeg: um(f64::from(r)),
+        })
+    }
 }
 
 pub struct Perceiver {
@@ -232,18 +269,14 @@ impl Perceiver {
                     .iter()
                     .find(|r| r.no == pick.no)
                     .ok_or(NoPickReason::Unreachable)?;
-                let face = row.face().ok_or(NoPickReason::Unreachable)?;
-                let g = &self.geometry;
-                let z = g.stage_z_mm + f64::from(face.z_mm) - g.grasp_depth_mm;
+                let pose = self
+                    .geometry
+                    .grasp_pose(row, pick.turn)
+                    .ok_or(NoPickReason::Unreachable)?;
                 Ok(PickTarget {
                     workpiece: row.no as u16,
-                    pose: Pose {
-                        x_um: um(f64::from(face.centre_mm[0])),
-                        y_um: um(f64::from(face.centre_mm[1])),
-                        z_um: um(z),
-                        r_mdeg: um(f64::from(row.angle_deg.unwrap_or(0.0))),
-                    },
-                    tool: g.tool,
+                    pose,
+                    tool: self.geometry.tool,
                 })
             }
             Choice::None(why) => Err(no_pick_reason(why)),
@@ -284,6 +317,36 @@ mod tests {
             tool_does_not_fit: 0,
             skipped: 0,
         }
+    }
+
+    /// The plan checks contacts for the turn it chose, so the tool goes to
+    /// that jaw angle; the face's own angle (30 deg) would close the jaws on
+    /// the other pair of sides, where a neighbour may stand.
+    #[test]
+    fn the_tool_turns_to_the_jaw_angle_the_plan_checked() {
+        let row = crate::plan::select::tests::row(1, 2, 1.0, 200.0, "3|");
+        let geometry = |tool| PickGeometry {
+            tool,
+            stage_z_mm: -60.0,
+            grasp_depth_mm: 5.0,
+            same_workpiece_mm: 3.0,
+            edge_mm: 10.0,
+        };
+        let turned = Some((Turn::CounterClockwise, 120.0));
+        let pose = geometry(ToolKind::Gripper)
+            .grasp_pose(&row, turned)
+            .unwrap();
+        assert_eq!(
+            pose,
+            Pose {
+                x_um: 200_000,
+                y_um: 0,
+                z_um: -45_000,
+                r_mdeg: 120_000
+            }
+        );
+        let cup = geometry(ToolKind::Suction).grasp_pose(&row, None).unwrap();
+        assert_eq!(cup.r_mdeg, 30_000);
     }
 
     #[test]

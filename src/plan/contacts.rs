@@ -140,6 +140,8 @@ pub struct Target {
     pub z_mm: f32,
     /// Face angle in the cell frame, degrees (any representative mod 90).
     pub angle_deg: f32,
+    /// Edge of the face: the jaws close on faces this far apart.
+    pub edge_mm: f32,
 }
 
 /// Up to this many touched workpieces are named; more are counted.
@@ -291,11 +293,15 @@ fn touches(jaw: &Rect, obstacle: &Obstacle) -> bool {
     }
 }
 
-/// The two jaws at closing-axis orientation `deg`, grown by `grow` mm.
-fn jaws(g: &GripperParams, centre: [f32; 2], deg: f32, grow: f32) -> [Rect; 2] {
+/// The space of the two jaws at closing-axis orientation `deg`, grown by
+/// `grow` mm, from `inner` mm off the centre out to their open outer side:
+/// the open jaws for `inner` = half the opening, what they sweep closing
+/// for `inner` = half the face's edge.
+fn jaws(g: &GripperParams, centre: [f32; 2], deg: f32, grow: f32, inner: f32) -> [Rect; 2] {
     let a = deg.to_radians();
-    let offset = g.opening_mm / 2.0 + g.jaw_depth_mm / 2.0;
-    let half = [g.jaw_depth_mm / 2.0 + grow, g.jaw_width_mm / 2.0 + grow];
+    let outer = g.opening_mm / 2.0 + g.jaw_depth_mm;
+    let offset = (inner + outer) / 2.0;
+    let half = [(outer - inner) / 2.0 + grow, g.jaw_width_mm / 2.0 + grow];
     [1.0, -1.0].map(|side| Rect {
         centre: [
             centre[0] + side * offset * a.cos(),
@@ -325,7 +331,13 @@ pub fn gripper_contacts(g: &GripperParams, target: &Target, obstacles: &[Obstacl
             let hit = overlaps_z
                 && (0..=steps).any(|i| {
                     let deg = g.jaw_angle_deg + sign * amount.min(i as f32 * step);
-                    jaws(g, target.centre, deg, grow)
+                    // Open while they turn; at the grasp angle they close on
+                    // the faces, so the space up to the faces must be free.
+                    let inner = match i == steps {
+                        true => target.edge_mm / 2.0,
+                        false => g.opening_mm / 2.0,
+                    };
+                    jaws(g, target.centre, deg, grow, inner)
                         .iter()
                         .any(|jaw| touches(jaw, o))
                 });
@@ -394,6 +406,7 @@ mod tests {
             centre: [0.0, 0.0],
             z_mm: 10.0,
             angle_deg,
+            edge_mm: 10.0,
         }
     }
 
@@ -463,6 +476,33 @@ mod tests {
         let c = gripper_contacts(&g, &target(30.0), &obstacles);
         assert_eq!(c.to_string(), "c:4 or cc:4");
         assert_eq!(c.free_ways(), 0);
+    }
+
+    /// A 5 mm target with a 5 mm neighbour 0.5 mm off its face along the
+    /// closing axis (x from 3 to 8 mm): the open jaws (9 to 12 mm, grown by
+    /// the clearance) miss it, but closing on the faces they sweep into it,
+    /// so the grasp is blocked (random-5mm-seed3 in the twin). Beyond the
+    /// open jaws it is free.
+    #[test]
+    fn a_neighbour_in_the_closing_path_blocks() {
+        let g = GripperParams::default();
+        let small = Target {
+            edge_mm: 5.0,
+            ..target(0.0)
+        };
+        let five = |x| Obstacle {
+            footprint: Footprint::Square {
+                edge: 5.0,
+                angle_deg: 0.0,
+            },
+            ..cube(2, x, 0.0, 10.0, 0.0)
+        };
+        let closing = gripper_contacts(&g, &small, &[five(5.5)]);
+        assert_eq!(closing.to_string(), "c:2 or cc:2");
+        assert_eq!(
+            gripper_contacts(&g, &small, &[five(16.0)]).to_string(),
+            "no"
+        );
     }
 
     #[test]

@@ -392,6 +392,7 @@ impl Planner {
                     centre: face.centre_mm,
                     z_mm: face.z_mm,
                     angle_deg: rows[i].angle_deg?,
+                    edge_mm: rows[i].edge_mm,
                 };
                 Some(contacts::gripper_contacts(g, &target, &self.obstacles))
             }
@@ -400,6 +401,7 @@ impl Planner {
                     centre: face.centre_mm,
                     z_mm: face.z_mm,
                     angle_deg: rows[i].angle_deg.unwrap_or(0.0),
+                    edge_mm: rows[i].edge_mm,
                 };
                 Some(contacts::suction_contacts(s, &target, &self.obstacles))
             }

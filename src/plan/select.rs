@@ -365,7 +365,7 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::plan::centre::Visible;
     use crate::plan::contacts::{GripperParams, SuctionParams, Touched};
@@ -373,7 +373,8 @@ mod tests {
     use crate::vision::fuse::{FaceDepth, FusedFace};
     use crate::vision::instance::CubeClass;
 
-    fn row(no: u32, layer: u32, confidence: f32, x: f32, contacts: &str) -> Row {
+    /// A located 10 mm face at angle 30 deg; `contacts` is "cw|ccw" ids.
+    pub(crate) fn row(no: u32, layer: u32, confidence: f32, x: f32, contacts: &str) -> Row {
         let face = FusedFace {
             z_mm: layer as f32 * 10.0,
             centre_mm: [x, 0.0],
