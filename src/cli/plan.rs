@@ -480,24 +480,23 @@ impl Evaluator {
         })
     }
 
-    /// Where the cell puts the tool for the last scene's chosen pick.
-    pub fn pick_pose(&self) -> Option<Pose> {
-        Self::grasp_pose(&self.grasp, self.perception.plan())
-    }
-
-    fn grasp_pose(grasp: &PickGeometry, plan: &Plan) -> Option<Pose> {
+    /// Where the cell puts the tool for the last scene's chosen pick, and
+    /// the row's number.
+    pub fn pick_pose(&self) -> Option<(u32, Pose)> {
+        let plan = self.perception.plan();
         let Choice::Pick(pick) = &plan.choice else {
             return None;
         };
-        grasp.grasp_pose(&plan.rows[pick.row], pick.turn)
+        let row = &plan.rows[pick.row];
+        Some((row.no, self.grasp.grasp_pose(row, pick.turn)?))
     }
 
     /// The chosen pick tried on the true scene: the twin's tool at the pose
     /// the cell commands for it ([`PickGeometry::grasp_pose`]), judged by the
     /// twin's own grasp rules, which the demo's arm follows too. Jaws that
     /// would sweep into a neighbour give `Miss::Blocked`.
-    fn try_pick(&self, world: &World, plan: &Plan) -> Option<Result<u32, Miss>> {
-        let pose = Self::grasp_pose(&self.grasp, plan)?;
+    fn try_pick(&self, world: &World) -> Option<Result<u32, Miss>> {
+        let (_, pose) = self.pick_pose()?;
         let mm = |um: i32| f64::from(um) / 1000.0;
         let frame = tool_frame(
             mm(pose.x_um),
@@ -559,7 +558,7 @@ impl Evaluator {
             &pair.truth.top_face,
         );
         let mut chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
-        chain.trial = self.try_pick(world, plan);
+        chain.trial = self.try_pick(world);
         let (w, h) = self.perception.size();
         let image =
             GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
@@ -1045,10 +1044,10 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                         );
                     }
                 }
-                if let (Some(Err(miss)), Some(pose)) = (&result.chain.trial, eval.pick_pose()) {
+                if let (Some(Err(miss)), Some((no, pose))) = (&result.chain.trial, eval.pick_pose())
+                {
                     println!(
-                        "  chosen pick (row {:?}) tried in the twin at x {:.1}, y {:.1}, z {:.1} mm (arm frame), r {:.1} deg: {miss:?}",
-                        result.chain.picked_row.map(|r| r + 1),
+                        "  chosen pick (row {no}) tried in the twin at x {:.1}, y {:.1}, z {:.1} mm (arm frame), r {:.1} deg: {miss:?}",
                         f64::from(pose.x_um) / 1000.0,
                         f64::from(pose.y_um) / 1000.0,
                         f64::from(pose.z_um) / 1000.0,
