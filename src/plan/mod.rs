@@ -386,23 +386,20 @@ impl Planner {
                 self.obstacles.push(o);
             }
         }
+        let target = |angle_deg| Target {
+            centre: face.centre_mm,
+            z_mm: face.z_mm,
+            angle_deg,
+            edge_mm: rows[i].edge_mm,
+        };
+        // The jaws need the face's angle; the cup takes any.
         match &self.params.tool {
             Tool::Gripper(g) => {
-                let target = Target {
-                    centre: face.centre_mm,
-                    z_mm: face.z_mm,
-                    angle_deg: rows[i].angle_deg?,
-                    edge_mm: rows[i].edge_mm,
-                };
+                let target = target(rows[i].angle_deg?);
                 Some(contacts::gripper_contacts(g, &target, &self.obstacles))
             }
             Tool::Suction(s) => {
-                let target = Target {
-                    centre: face.centre_mm,
-                    z_mm: face.z_mm,
-                    angle_deg: rows[i].angle_deg.unwrap_or(0.0),
-                    edge_mm: rows[i].edge_mm,
-                };
+                let target = target(rows[i].angle_deg.unwrap_or(0.0));
                 Some(contacts::suction_contacts(s, &target, &self.obstacles))
             }
         }
