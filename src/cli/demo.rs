@@ -5,9 +5,11 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::Duration;
 
 use anyhow::{bail, Context};
+use clap::ValueEnum;
 use serde::Serialize;
 
-use crate::config::{Config, EndEffector};
+use super::twin::Tool;
+use crate::config::Config;
 use crate::controller::{self, Face, RunOptions, Summary};
 use crate::perception::StageTimes;
 use crate::service::signals::StopRequest;
@@ -32,6 +34,9 @@ pub struct Args {
     /// Where the summary, the logs and the twin's event log go.
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
+    /// The end effector the arm carries, in the twin and in the plan.
+    #[arg(long, value_enum, default_value_t = Tool::SuctionCup)]
+    tool: Tool,
 }
 
 #[derive(Serialize)]
@@ -43,6 +48,7 @@ struct StageStats {
 #[derive(Serialize)]
 struct DemoSummary {
     scene: String,
+    tool: String,
     workpieces: usize,
     picks: u32,
     tray_count: u64,
@@ -51,6 +57,9 @@ struct DemoSummary {
     collisions: usize,
     faults: u32,
     final_state: String,
+    /// Set when the demo stopped the cell instead of waiting for a
+    /// technician: "stuck" (nothing it could pick safely) or "fault".
+    needed_technician: Option<&'static str>,
     /// Over every plan of the run.
     perception: Accuracy,
     cycle_ms: std::collections::BTreeMap<&'static str, StageStats>,
@@ -168,27 +177,37 @@ fn twin_outcome(events: &Path) -> anyhow::Result<(usize, u64)> {
     Ok((collisions, tray))
 }
 
+/// Starts the twin with the arm on `config.arm.serial`, the cameras on
+/// `config.ipc.service` and the tool sizes of `cell_config`, the file
+/// `config` was written to.
 fn start_twin(
     out: &Path,
     scene: &Path,
     speed: f64,
-    service: &str,
-) -> anyhow::Result<(Twin, PathBuf)> {
-    let link = out.join("dobot");
+    tool: Tool,
+    config: &Config,
+    cell_config: &Path,
+) -> anyhow::Result<Twin> {
     let mut child = Command::new(std::env::current_exe()?)
         .arg("twin")
         .arg("--serial-link")
-        .arg(&link)
+        .arg(&config.arm.serial)
         .arg("--scene")
         .arg(scene)
         .args([
             "--speed",
             &speed.to_string(),
-            "--tool",
-            "suction-cup",
             "--frames",
-            service,
+            &config.ipc.service,
         ])
+        .arg("--tool")
+        .arg(
+            tool.to_possible_value()
+                .expect("every tool has a name")
+                .get_name(),
+        )
+        .arg("--config")
+        .arg(cell_config)
         .arg("--events")
         .arg(out.join("twin-events.jsonl"))
         .arg("--calib-out")
@@ -203,12 +222,15 @@ fn start_twin(
     if line.trim().is_empty() {
         bail!("the twin exited before serving the arm");
     }
-    Ok((twin, link))
+    Ok(twin)
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let out = &args.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    // Absolute, so that the configuration written there reads back the
+    // same from wherever it is used.
+    let out = &std::fs::canonicalize(&args.out)?;
     let scene = match &args.scene {
         Some(path) => path.clone(),
         None => {
@@ -220,16 +242,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let world = twin::scene::load(&scene)?;
     let model = out.join("segment.onnx");
     std::fs::write(&model, MODEL)?;
-    // A service of its own, so a demo never meets a running cell's frames.
-    let service = format!("pickcell/demo-{}", std::process::id());
-    let (twin, link) = start_twin(out, &scene, args.speed, &service)?;
 
     let mut config = Config::default();
-    config.arm.serial = link;
-    config.arm.end_effector = EndEffector::Suction;
+    config.arm.serial = out.join("dobot");
+    config.arm.end_effector = args.tool.end_effector();
     config.calibration.file = out.join("calib.toml");
     config.service.state_dir = out.join("state");
-    config.ipc.service = service;
+    // A service of its own, so a demo never meets a running cell's frames.
+    config.ipc.service = format!("pickcell/demo-{}", std::process::id());
     config.segment.model = model.clone();
     config.place.x_mm = world.tray.centre_mm[0];
     config.place.y_mm = world.tray.centre_mm[1];
@@ -237,7 +257,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     config.bin.size_mm = world.bin.size_mm;
     config.bin.wall_mm = world.bin.wall_mm;
     config.bin.centre_mm = world.bin.centre_mm;
-    // One kind of workpiece per bin, as in the cell.
     // One kind of workpiece per bin, as in the cell; a 5 mm cube takes a
     // cup narrower than its face, as a cell set up for it would mount.
     if let Some(cube) = world.cubes.first() {
@@ -256,6 +275,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // faulting on them.
     config.budgets.stereo_ms = 5_000;
     config.budgets.segment_ms = 5_000;
+    config.budgets.cycle_ms = 12_000;
+    // The demo runs the configuration file it writes, checked as any cell's
+    // is; the twin takes its tool sizes from the same file.
+    let cell_config = out.join("pickcell.toml");
+    std::fs::write(&cell_config, config.to_toml())
+        .with_context(|| format!("writing {}", cell_config.display()))?;
+    let config = Config::load(&cell_config)?;
+    let twin = start_twin(out, &scene, args.speed, args.tool, &config, &cell_config)?;
     let rig = calib::StereoRig::load(&config.calibration.file)?;
 
     println!(
@@ -269,6 +296,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         rig,
         model,
         autostart: true,
+        stop_for_technician: true,
         report: true,
         stop: Box::new(move || stop.requested()),
     })?;
@@ -277,6 +305,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (collisions, tray_count) = twin_outcome(&out.join("twin-events.jsonl"))?;
     let report = DemoSummary {
         scene: scene.display().to_string(),
+        tool: args
+            .tool
+            .to_possible_value()
+            .expect("every tool has a name")
+            .get_name()
+            .to_owned(),
         workpieces: world.cubes.len(),
         picks: summary.picks,
         tray_count,
@@ -285,6 +319,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         collisions,
         faults: summary.faults,
         final_state: summary.final_state.clone(),
+        needed_technician: summary.needed_technician,
         perception: accuracy(&world, &summary.plans),
         cycle_ms: cycle_stats(&summary.cycle_times),
     };

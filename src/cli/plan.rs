@@ -15,6 +15,7 @@ use twin::render::output::render_pair;
 use twin::render::{Eye, RenderConfig, Renderer};
 use twin::world::World;
 
+use super::twin::tool_geometry;
 use crate::cell::{Pose, ToolKind};
 use crate::config::Config;
 use crate::controller::perceiver::PickGeometry;
@@ -450,6 +451,8 @@ pub struct Evaluator {
     edge_mm: f32,
     /// Where the cell puts the tool for a chosen pick.
     grasp: PickGeometry,
+    /// The twin's tool at the configured sizes, which judges that pick.
+    tool: ToolGeometry,
 }
 
 impl Evaluator {
@@ -477,6 +480,7 @@ impl Evaluator {
             min_pixels,
             edge_mm: config.workpiece.edge_mm as f32,
             grasp,
+            tool: tool_geometry(config),
         })
     }
 
@@ -504,10 +508,9 @@ impl Evaluator {
             mm(pose.z_um) - self.grasp.stage_z_mm,
             mm(pose.r_mdeg),
         );
-        let g = ToolGeometry::default();
         Some(match self.grasp.tool {
-            ToolKind::Gripper => gripper_pick(world, &frame, &g),
-            ToolKind::Suction => suction_pick(world, &frame, &g),
+            ToolKind::Gripper => gripper_pick(world, &frame, &self.tool),
+            ToolKind::Suction => suction_pick(world, &frame, &self.tool),
         })
     }
 

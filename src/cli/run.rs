@@ -41,6 +41,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         rig,
         model,
         autostart: !args.hold,
+        stop_for_technician: false,
         report: args.print_plans,
         stop: Box::new(move || stop.requested()),
     })?;

@@ -19,6 +19,7 @@ use twin::world::World;
 
 use super::twin_render;
 use crate::camera::twin_source::TwinPublisher;
+use crate::config::{Config, EndEffector};
 use crate::service::signals::StopRequest;
 
 /// Serve the simulated arm: `pickcell twin --serial-link /tmp/pickcell-dobot`.
@@ -74,12 +75,39 @@ struct ServeArgs {
     /// Write the calibration in use here, for the controller.
     #[arg(long, value_name = "FILE")]
     calib_out: Option<PathBuf>,
+    /// Cell configuration (pickcell.toml) whose [gripper] and [suction]
+    /// sizes the simulated tools take; default: the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
 }
 
+/// The end effector the arm carries.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
-enum Tool {
+pub(crate) enum Tool {
     Gripper,
     SuctionCup,
+}
+
+impl Tool {
+    /// The cell's setting for this tool.
+    pub(crate) fn end_effector(self) -> EndEffector {
+        match self {
+            Tool::Gripper => EndEffector::Gripper,
+            Tool::SuctionCup => EndEffector::Suction,
+        }
+    }
+}
+
+/// The twin's tools at the sizes of the cell's `[gripper]` and `[suction]`,
+/// so that the twin judges the tool the plan checked contacts for.
+pub(crate) fn tool_geometry(config: &Config) -> ToolGeometry {
+    ToolGeometry {
+        cup_radius_mm: config.suction.cup_diameter_mm / 2.0,
+        jaw_open_mm: config.gripper.opening_mm,
+        jaw_thickness_mm: config.gripper.jaw_depth_mm,
+        jaw_width_mm: config.gripper.jaw_width_mm,
+        ..ToolGeometry::default()
+    }
 }
 
 fn positive(s: &str) -> Result<f64, String> {
@@ -128,12 +156,16 @@ fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
         Tool::Gripper => ToolKind::Gripper,
         Tool::SuctionCup => ToolKind::SuctionCup,
     };
+    let cell = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
     let arm = ArmConfig {
         tool,
         queue_capacity: args.queue_capacity,
         geometry: ToolGeometry {
             push_aside: args.push_aside,
-            ..ToolGeometry::default()
+            ..tool_geometry(&cell)
         },
         ..ArmConfig::default()
     };
@@ -191,4 +223,23 @@ fn publish_frames(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_twin_and_the_cell_default_to_the_same_tools() {
+        assert_eq!(tool_geometry(&Config::default()), ToolGeometry::default());
+    }
+
+    #[test]
+    fn the_twin_takes_the_cells_tool_sizes() {
+        let mut config = Config::default();
+        config.gripper.opening_mm = 14.0;
+        config.suction.cup_diameter_mm = 4.0;
+        let g = tool_geometry(&config);
+        assert_eq!((g.jaw_open_mm, g.cup_radius_mm), (14.0, 2.0));
+    }
 }

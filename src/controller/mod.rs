@@ -46,6 +46,10 @@ pub struct RunOptions {
     /// Print each stage's plan table and a progress line, and keep every
     /// plan's faces in the summary.
     pub report: bool,
+    /// Stop the cell safely when it needs a technician (stuck: nothing it
+    /// can pick safely; or a fault to acknowledge) instead of waiting for
+    /// one: the demo has none.
+    pub stop_for_technician: bool,
     /// Polled every loop; true asks for a safe stop and exit.
     pub stop: Box<dyn Fn() -> bool>,
 }
@@ -54,6 +58,9 @@ pub struct RunOptions {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary {
     pub final_state: String,
+    /// Why the cell was stopped for want of a technician
+    /// (`stop_for_technician`): "stuck" or "fault".
+    pub needed_technician: Option<&'static str>,
     pub picks: u32,
     pub failed_grasps: u32,
     pub faults: u32,
@@ -168,6 +175,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         model,
         autostart,
         report,
+        stop_for_technician,
         stop,
     } = options;
     let tool = tool_of(&config);
@@ -217,6 +225,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     };
     let mut summary = Summary {
         final_state: String::new(),
+        needed_technician: None,
         picks: 0,
         failed_grasps: 0,
         faults: 0,
@@ -231,6 +240,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let mut in_tray: u16 = 0;
     let mut last_in_bin = 0u16;
     let mut started = false;
+    let mut stuck = false;
     let mut stopping = false;
     let mut actions = Vec::with_capacity(crate::cell::MAX_ACTIONS);
     let mut pending = vec![ready];
@@ -249,6 +259,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                 actions.push(action);
             }
             recorder.record(t, &event, &actions, &cell)?;
+            stuck |= gave_up(&actions);
             io.note_skipped(&cell);
             for action in &actions {
                 io.execute(action)?;
@@ -274,6 +285,17 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         if cell.state() == State::Done || cell.state() == State::Stopped {
             break;
         }
+        let needs = match cell.state() {
+            State::Fault => Some("fault"),
+            _ if stuck => Some("stuck"),
+            _ => None,
+        };
+        if stop_for_technician && needs.is_some() && !stopping {
+            summary.needed_technician = needs;
+            stopping = true;
+            pending.push(Event::Shutdown);
+            continue;
+        }
         if stop() && !stopping {
             stopping = true;
             pending.push(Event::Shutdown);
@@ -288,6 +310,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                     fired.push(action);
                 }
                 recorder.record(t, &Event::Tick, &fired, &cell)?;
+                stuck |= gave_up(&fired);
                 for action in &fired {
                     io.execute(action)?;
                 }
@@ -392,6 +415,13 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         }
     }
     Ok(summary)
+}
+
+/// Whether the cell gave up among these actions (it then waits, Idle).
+fn gave_up(actions: &[Action]) -> bool {
+    actions
+        .iter()
+        .any(|a| matches!(a, Action::Log(Record::Stuck { .. })))
 }
 
 fn spawn_perceiver(

@@ -88,6 +88,9 @@ pub struct PickGeometry {
     /// Two faces closer than this are the same workpiece (Verify).
     pub same_workpiece_mm: f64,
     pub edge_mm: f64,
+    /// The wrist (J4) turns the tool at most this far either way from the
+    /// arm's radial direction (config `gripper.max_angle_deg`).
+    pub max_wrist_deg: f64,
 }
 
 impl PickGeometry {
@@ -101,6 +104,7 @@ impl PickGeometry {
             },
             same_workpiece_mm: config.workpiece.position_tolerance_mm,
             edge_mm: config.workpiece.edge_mm,
+            max_wrist_deg: config.gripper.max_angle_deg,
         }
     }
 
@@ -110,15 +114,32 @@ impl PickGeometry {
     /// face's own angle is a quarter turn off for the other pair of sides,
     /// where the jaws can meet the neighbour the plan turned away from. The
     /// cup, which fits any turn, keeps the face's angle.
+    ///
+    /// The Magician's r is J1 + J4: the base's angle towards the pick plus
+    /// the wrist's. The jaws take the same grasp every half turn, and the
+    /// cup (round, on a face whose angle repeats every quarter turn) every
+    /// quarter; of those, the pose asks for the wrist angle nearest its
+    /// middle. Beyond `max_wrist_deg` the arm would stop with a J4 limit
+    /// alarm, so that pick is unreachable (`None`).
     pub fn grasp_pose(&self, row: &Row, turn: Option<(Turn, f32)>) -> Option<Pose> {
         let face = row.face()?;
+        let [x, y] = face.centre_mm.map(f64::from);
         let z = self.stage_z_mm + f64::from(face.z_mm) - self.grasp_depth_mm;
         let r = turn.map_or(row.angle_deg.unwrap_or(0.0), |(_, jaw_deg)| jaw_deg);
+        let base = y.atan2(x).to_degrees();
+        let period = match self.tool {
+            ToolKind::Gripper => 180.0,
+            ToolKind::Suction => 90.0,
+        };
+        let wrist = (f64::from(r) - base + period / 2.0).rem_euclid(period) - period / 2.0;
+        if wrist.abs() > self.max_wrist_deg {
+            return None;
+        }
         Some(Pose {
-            x_um: um(f64::from(face.centre_mm[0])),
-            y_um: um(f64::from(face.centre_mm[1])),
+            x_um: um(x),
+            y_um: um(y),
             z_um: um(z),
-            r_mdeg: um(f64::from(r)),
+            r_mdeg: um(base + wrist),
         })
     }
 }
@@ -319,19 +340,24 @@ mod tests {
         }
     }
 
-    /// The plan checks contacts for the turn it chose, so the tool goes to
-    /// that jaw angle; the face's own angle (30 deg) would close the jaws on
-    /// the other pair of sides, where a neighbour may stand.
-    #[test]
-    fn the_tool_turns_to_the_jaw_angle_the_plan_checked() {
-        let row = crate::plan::select::tests::row(1, 2, 1.0, 200.0, "3|");
-        let geometry = |tool| PickGeometry {
+    fn geometry(tool: ToolKind) -> PickGeometry {
+        PickGeometry {
             tool,
             stage_z_mm: -60.0,
             grasp_depth_mm: 5.0,
             same_workpiece_mm: 3.0,
             edge_mm: 10.0,
-        };
+            max_wrist_deg: 90.0,
+        }
+    }
+
+    /// The plan checks contacts for the turn it chose, so the tool goes to
+    /// that jaw angle (120 deg, the same grasp as -60 deg); the face's own
+    /// angle (30 deg) would close the jaws on the other pair of sides, where
+    /// a neighbour may stand.
+    #[test]
+    fn the_tool_turns_to_the_jaw_angle_the_plan_checked() {
+        let row = crate::plan::select::tests::row(1, 2, 1.0, 200.0, "3|");
         let turned = Some((Turn::CounterClockwise, 120.0));
         let pose = geometry(ToolKind::Gripper)
             .grasp_pose(&row, turned)
@@ -342,11 +368,34 @@ mod tests {
                 x_um: 200_000,
                 y_um: 0,
                 z_um: -45_000,
-                r_mdeg: 120_000
+                r_mdeg: -60_000
             }
         );
         let cup = geometry(ToolKind::Suction).grasp_pose(&row, None).unwrap();
         assert_eq!(cup.r_mdeg, 30_000);
+    }
+
+    /// r is J1 + J4. At (201.5, 43) the base stands at 12.05 deg, so a jaw
+    /// angle of -80.1 deg would take the wrist to -92.2 deg, past its
+    /// -90 deg limit (the twin's alarm 0x47, seen in the gripper demo of
+    /// ref-10mm); the same grasp at 99.9 deg keeps it at 87.8.
+    #[test]
+    fn the_wrist_stays_within_its_range() {
+        let mut row = crate::plan::select::tests::row(1, 2, 1.0, 201.5, "|");
+        if let crate::vision::fuse::FaceDepth::Fused(face) = &mut row.depth {
+            face.centre_mm[1] = 43.0;
+        }
+        let turned = Some((Turn::Clockwise, -80.1));
+        let gripper = geometry(ToolKind::Gripper);
+        let pose = gripper.grasp_pose(&row, turned).unwrap();
+        assert_eq!(pose.r_mdeg, 99_900);
+        let wrist = f64::from(pose.r_mdeg) / 1000.0 - 43f64.atan2(201.5).to_degrees();
+        assert!((wrist - 87.85).abs() < 0.01, "{wrist}");
+        let stiff = PickGeometry {
+            max_wrist_deg: 60.0,
+            ..gripper
+        };
+        assert_eq!(stiff.grasp_pose(&row, turned), None);
     }
 
     #[test]

@@ -6,15 +6,18 @@
 //!
 //! Gripper model. Two jaws, each a box `jaw_depth_mm` thick along the closing
 //! axis, `jaw_width_mm` wide across it and `jaw_height_mm` tall, open to an
-//! inner gap of `opening_mm`. The jaws descend open, centred on the target,
-//! at their current orientation until their tips are `grasp_depth_mm` below
-//! the top face; then they turn, clockwise or counter-clockwise, to the
-//! nearest orientation that faces a pair of the cube's faces; then they
-//! close. The turn sweeps the jaws through an arc (the reference's range of
-//! angle Theta), so each direction touches different neighbours. Because
-//! the jaws turn around the target at grasp depth, `opening_mm` must clear
-//! the target's diagonal; a cube the jaws do not fit
-//! ([`GripperParams::fits`]) is not picked.
+//! inner gap of `opening_mm`. The cell turns the jaws in the air, during the
+//! jump to above the target (`JumpXyz` carries the rotation), clockwise or
+//! counter-clockwise from their current orientation to the nearest one that
+//! faces a pair of the cube's faces; they descend open at that angle until
+//! their tips are `grasp_depth_mm` below the top face, then close. So each
+//! direction is one grasp, and it touches what lies in the space the jaws
+//! fill from the faces they close on out to their open outer side. (The
+//! reference turns over a range of angle Theta beside the target; here that
+//! range is crossed above the bin, where nothing stands. Sessions up to 16
+//! checked the turn at grasp depth, which the cell never makes, and left a
+//! gripper cell stuck beside any neighbour within the jaws' turning circle.)
+//! The jaws must open wider than the target's edge ([`GripperParams::fits`]).
 //!
 //! Suction model. A cup of `cup_diameter_mm` comes straight down onto the
 //! centre of the top face; it touches any other workpiece that reaches
@@ -38,9 +41,6 @@ pub struct GripperParams {
     pub jaw_angle_deg: f32,
     /// Largest face tilt the jaws can still grasp, degrees.
     pub max_tilt_deg: f32,
-    /// The turn is checked every this many degrees (the jaws are grown to
-    /// cover the arc between two checks).
-    pub sweep_step_deg: f32,
 }
 
 impl Default for GripperParams {
@@ -55,7 +55,6 @@ impl Default for GripperParams {
             clearance_mm: 0.5,
             jaw_angle_deg: 0.0,
             max_tilt_deg: 15.0,
-            sweep_step_deg: 1.0,
         }
     }
 }
@@ -69,7 +68,6 @@ impl GripperParams {
             ("jaw_height_mm", self.jaw_height_mm),
             ("opening_mm", self.opening_mm),
             ("grasp_depth_mm", self.grasp_depth_mm),
-            ("sweep_step_deg", self.sweep_step_deg),
         ];
         match positive.into_iter().find(|(_, v)| v.is_nan() || *v <= 0.0) {
             Some((name, value)) => Err(ContactError::Param { name, value }),
@@ -78,10 +76,10 @@ impl GripperParams {
     }
 
     /// Whether the jaws can take a cube of `edge_mm`: open, they must clear
-    /// its diagonal (plus clearance) while turning around it, and the grasp
-    /// must end above the cube's bottom.
+    /// its edge (plus clearance) as they come down beside its faces, and the
+    /// grasp must end above the cube's bottom.
     pub fn fits(&self, edge_mm: f32) -> bool {
-        let need = edge_mm * std::f32::consts::SQRT_2 + 2.0 * self.clearance_mm;
+        let need = edge_mm + 2.0 * self.clearance_mm;
         self.opening_mm > need && self.grasp_depth_mm < edge_mm
     }
 }
@@ -114,11 +112,21 @@ pub enum ContactError {
 /// Ground-plan shape of a workpiece.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Footprint {
-    /// A square of edge `edge` turned by `angle_deg`.
-    Square { edge: f32, angle_deg: f32 },
+    /// A rectangle of half extents `half` along its own axes, turned by
+    /// `angle_deg`: a face's square, or the space its mask covers.
+    Rect { half: [f32; 2], angle_deg: f32 },
     /// A disc, for a workpiece whose orientation is unknown: its
     /// circumscribed circle.
     Disc { radius: f32 },
+}
+
+impl Footprint {
+    pub fn square(edge: f32, angle_deg: f32) -> Footprint {
+        Footprint::Rect {
+            half: [edge / 2.0; 2],
+            angle_deg,
+        }
+    }
 }
 
 /// Another workpiece as an obstacle.
@@ -155,7 +163,12 @@ pub struct Touched {
 }
 
 impl Touched {
+    /// Adds `id` once: a workpiece can stand in the way as its face and as
+    /// its mask.
     pub(crate) fn add(&mut self, id: u32) {
+        if self.ids.contains(&id) {
+            return;
+        }
         if self.ids.push(id).is_err() {
             self.unnamed += 1;
         }
@@ -183,8 +196,8 @@ impl fmt::Display for Touched {
 }
 
 /// The contacts of one target, in the reference notation: `no` (free),
-/// `c:3` (turning clockwise would touch 3), `cc:5` (counter-clockwise would
-/// touch 5), `c:4 or cc:0` (both ways touch: not picked now). Several
+/// `c:3` (the grasp the jaws turn clockwise to would touch 3), `cc:5` (the
+/// counter-clockwise one would touch 5), `c:4 or cc:0` (both ways touch: not picked now). Several
 /// workpieces are comma separated (`c:2,7`). The suction cup does not turn:
 /// `s:3` means the cup would touch 3.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -281,11 +294,11 @@ fn rects_overlap(p: &Rect, q: &Rect) -> bool {
 
 fn touches(jaw: &Rect, obstacle: &Obstacle) -> bool {
     match obstacle.footprint {
-        Footprint::Square { edge, angle_deg } => rects_overlap(
+        Footprint::Rect { half, angle_deg } => rects_overlap(
             jaw,
             &Rect {
                 centre: obstacle.centre,
-                half: [edge / 2.0; 2],
+                half,
                 angle: angle_deg.to_radians(),
             },
         ),
@@ -293,19 +306,24 @@ fn touches(jaw: &Rect, obstacle: &Obstacle) -> bool {
     }
 }
 
-/// The space of the two jaws at closing-axis orientation `deg`, grown by
-/// `grow` mm, from `inner` mm off the centre out to their open outer side:
-/// the open jaws for `inner` = half the opening, what they sweep closing
-/// for `inner` = half the face's edge.
-fn jaws(g: &GripperParams, centre: [f32; 2], deg: f32, grow: f32, inner: f32) -> [Rect; 2] {
+/// The space the two jaws fill taking `target` with the closing axis at
+/// `deg`: from the faces they close on out to the open jaws' outer side,
+/// grown by the clearance. It holds the open jaws as they descend, and what
+/// they sweep closing (session 16: a neighbour a millimetre off the face is
+/// missed by the open jaws and hit by the closing ones).
+fn jaws(g: &GripperParams, target: &Target, deg: f32) -> [Rect; 2] {
     let a = deg.to_radians();
+    let inner = target.edge_mm / 2.0;
     let outer = g.opening_mm / 2.0 + g.jaw_depth_mm;
     let offset = (inner + outer) / 2.0;
-    let half = [(outer - inner) / 2.0 + grow, g.jaw_width_mm / 2.0 + grow];
+    let half = [
+        (outer - inner) / 2.0 + g.clearance_mm,
+        g.jaw_width_mm / 2.0 + g.clearance_mm,
+    ];
     [1.0, -1.0].map(|side| Rect {
         centre: [
-            centre[0] + side * offset * a.cos(),
-            centre[1] + side * offset * a.sin(),
+            target.centre[0] + side * offset * a.cos(),
+            target.centre[1] + side * offset * a.sin(),
         ],
         half,
         angle: a,
@@ -318,38 +336,20 @@ pub fn gripper_contacts(g: &GripperParams, target: &Target, obstacles: &[Obstacl
     let tip = target.z_mm - g.grasp_depth_mm;
     let jaw_z = [tip, tip + g.jaw_height_mm];
     let (cw_amount, ccw_amount) = turns(g.jaw_angle_deg, target.angle_deg);
-    // Between two checks a jaw corner moves at most r * step; growing the
-    // jaws by half of that covers the arc in between.
-    let reach = (g.opening_mm / 2.0 + g.jaw_depth_mm).hypot(g.jaw_width_mm / 2.0);
-    let step = g.sweep_step_deg;
-    let grow = g.clearance_mm + reach * step.to_radians() / 2.0;
-    let sweep = |sign: f32, amount: f32| {
+    let grasp = |deg: f32| {
+        let space = jaws(g, target, deg);
         let mut touched = Touched::default();
-        let steps = (amount / step).ceil().max(0.0) as u32;
         for o in obstacles {
             let overlaps_z = o.z[1] > jaw_z[0] && o.z[0] < jaw_z[1];
-            let hit = overlaps_z
-                && (0..=steps).any(|i| {
-                    let deg = g.jaw_angle_deg + sign * amount.min(i as f32 * step);
-                    // Open while they turn; at the grasp angle they close on
-                    // the faces, so the space up to the faces must be free.
-                    let inner = match i == steps {
-                        true => target.edge_mm / 2.0,
-                        false => g.opening_mm / 2.0,
-                    };
-                    jaws(g, target.centre, deg, grow, inner)
-                        .iter()
-                        .any(|jaw| touches(jaw, o))
-                });
-            if hit {
+            if overlaps_z && space.iter().any(|jaw| touches(jaw, o)) {
                 touched.add(o.id);
             }
         }
         touched
     };
     Contacts::Gripper {
-        cw: sweep(-1.0, cw_amount),
-        ccw: sweep(1.0, ccw_amount),
+        cw: grasp(g.jaw_angle_deg - cw_amount),
+        ccw: grasp(g.jaw_angle_deg + ccw_amount),
     }
 }
 
@@ -365,13 +365,13 @@ pub fn suction_contacts(s: &SuctionParams, target: &Target, obstacles: &[Obstacl
     for o in obstacles {
         let above = o.z[1] > target.z_mm - s.clearance_mm;
         let near = match o.footprint {
-            Footprint::Square { edge, angle_deg } => {
-                let square = Rect {
+            Footprint::Rect { half, angle_deg } => {
+                let rect = Rect {
                     centre: o.centre,
-                    half: [edge / 2.0; 2],
+                    half,
                     angle: angle_deg.to_radians(),
                 };
-                square.distance_to(cup.centre) <= reach
+                rect.distance_to(cup.centre) <= reach
             }
             Footprint::Disc { radius } => {
                 let d = (o.centre[0] - cup.centre[0]).hypot(o.centre[1] - cup.centre[1]);
@@ -393,10 +393,7 @@ mod tests {
         Obstacle {
             id,
             centre: [x, y],
-            footprint: Footprint::Square {
-                edge: 10.0,
-                angle_deg,
-            },
+            footprint: Footprint::square(10.0, angle_deg),
             z: [top - 10.0, top],
         }
     }
@@ -467,13 +464,22 @@ mod tests {
         assert_eq!(gripper_contacts(&g, &on_layer_2, &low).to_string(), "no");
     }
 
+    /// The jaws start at 0 deg and turn in the air, so a neighbour where
+    /// they start blocks only the grasp that ends there too.
     #[test]
-    fn neighbour_in_the_start_pose_blocks_both_ways() {
+    fn a_neighbour_at_the_start_angle_blocks_only_the_grasp_there() {
         let g = GripperParams::default();
-        // Jaws at 0 deg reach x from 9 to 12 mm; a cube centred at 15 mm
-        // sits in the jaw at the start pose.
+        // Target at 30 deg: the grasps are at -60 deg (clockwise) and
+        // 30 deg. A cube centred at 15 mm on the x axis is 13 mm off the
+        // -60 deg axis, beyond the jaws' 4.5 mm half width with clearance.
         let obstacles = [cube(4, 15.0, 0.0, 10.0, 0.0)];
-        let c = gripper_contacts(&g, &target(30.0), &obstacles);
+        assert_eq!(
+            gripper_contacts(&g, &target(30.0), &obstacles).to_string(),
+            "cc:4"
+        );
+        // A cube that stands in both grasps.
+        let both = [cube(4, 0.0, 0.0, 10.0, 0.0)];
+        let c = gripper_contacts(&g, &target(30.0), &both);
         assert_eq!(c.to_string(), "c:4 or cc:4");
         assert_eq!(c.free_ways(), 0);
     }
@@ -491,10 +497,7 @@ mod tests {
             ..target(0.0)
         };
         let five = |x| Obstacle {
-            footprint: Footprint::Square {
-                edge: 5.0,
-                angle_deg: 0.0,
-            },
+            footprint: Footprint::square(5.0, 0.0),
             ..cube(2, x, 0.0, 10.0, 0.0)
         };
         let closing = gripper_contacts(&g, &small, &[five(5.5)]);
@@ -508,10 +511,10 @@ mod tests {
     #[test]
     fn turning_direction_decides() {
         let g = GripperParams::default();
-        // Target at 40 deg: clockwise turns 40 deg (jaws sweep -40..0),
-        // counter-clockwise 50 deg (0..50). A cube at polar angle 30 deg is
-        // only in the counter-clockwise arc; one at -32 deg only in the
-        // clockwise arc.
+        // Target at 40 deg: clockwise the jaws turn to -50 deg, counter-
+        // clockwise to 40 deg. A small cube 12.5 mm out at polar angle
+        // 45 deg is in the counter-clockwise grasp only, one at -32 deg in
+        // the clockwise one only.
         let at = |id, deg: f32| {
             let r = 12.5f32;
             let (s, c) = deg.to_radians().sin_cos();
@@ -522,21 +525,22 @@ mod tests {
                 z: [0.0, 10.0],
             }
         };
-        let ccw_only = gripper_contacts(&g, &target(40.0), &[at(5, 30.0)]);
+        let ccw_only = gripper_contacts(&g, &target(40.0), &[at(5, 45.0)]);
         assert_eq!(ccw_only.to_string(), "cc:5");
         assert_eq!(ccw_only.free_ways(), 1);
         let cw_only = gripper_contacts(&g, &target(40.0), &[at(3, -32.0)]);
         assert_eq!(cw_only.to_string(), "c:3");
-        // The arc ends where the jaws face the faces: at -40 deg (clockwise)
-        // and +50 deg; 85 deg is beyond both.
-        let beyond = gripper_contacts(&g, &target(40.0), &[at(1, 85.0)]);
-        assert_eq!(beyond.to_string(), "no");
+        // At 5 deg it is between the start (0 deg) and the
+        // counter-clockwise grasp: the jaws pass it above the bin, turning
+        // on the way there, and come down with it 7.2 mm off their axis.
+        let passed = gripper_contacts(&g, &target(40.0), &[at(1, 5.0)]);
+        assert_eq!(passed.to_string(), "no");
     }
 
     #[test]
-    fn opening_must_clear_the_diagonal() {
+    fn opening_must_clear_the_edge() {
         let g = GripperParams {
-            opening_mm: 14.0,
+            opening_mm: 10.5,
             ..GripperParams::default()
         };
         assert!(!g.fits(10.0) && g.fits(5.0));

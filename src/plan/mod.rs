@@ -382,9 +382,14 @@ impl Planner {
             if j == i || piece {
                 continue;
             }
-            if let Some(o) = obstacle(row, inst, &instances[i].mask, face, map) {
-                self.obstacles.push(o);
-            }
+            obstacles(
+                row,
+                inst,
+                &instances[i].mask,
+                face,
+                map,
+                &mut self.obstacles,
+            );
         }
         let target = |angle_deg| Target {
             centre: face.centre_mm,
@@ -406,47 +411,104 @@ impl Planner {
     }
 }
 
-/// Another row as an obstacle for a target whose face is `target` (mask
-/// `target_mask`). A workpiece without a depth is placed by mapping its
-/// mask centroid at the target's disparity (neighbours are close in height,
-/// so the error in their relative position is small) and treated as of
-/// unknown height, so that it is in the way of anything near it, unless it
-/// lies in the target's half-occlusion (see [`occluded_top`]). A workpiece
-/// of unknown angle is its circumscribed disc.
-fn obstacle(
+/// Another row as obstacles for a target whose face is `target` (mask
+/// `target_mask`), pushed onto `out`. A workpiece without a depth is placed
+/// by mapping its mask centroid at the target's disparity (neighbours are
+/// close in height, so the error in their relative position is small) and
+/// treated as of unknown height, so that it is in the way of anything near
+/// it, unless it lies in the target's half-occlusion (see
+/// [`occluded_top`]). A workpiece of unknown angle is its circumscribed
+/// disc.
+///
+/// Besides its face, a row stands in the way wherever its mask is, up to the
+/// same top ([`mask_cover`]): a mask merged over two faces (#6) gets one
+/// face's depth and centre, and the other face, or a cube hidden under the
+/// join, would otherwise be no obstacle at all (session 17: two of the three
+/// picks in 2400 scenes that the twin's jaws found blocked).
+fn obstacles(
     row: &Row,
     inst: &Instance,
     target_mask: &Mask,
     target: &FusedFace,
     map: &impl PointMap,
-) -> Option<Obstacle> {
+    out: &mut Vec<Obstacle>,
+) {
     let edge = row.edge_mm;
     let footprint = match row.angle_deg {
-        Some(angle_deg) => Footprint::Square { edge, angle_deg },
+        Some(angle_deg) => Footprint::square(edge, angle_deg),
         None => Footprint::Disc {
             radius: edge * std::f32::consts::FRAC_1_SQRT_2,
         },
     };
-    match row.face() {
-        Some(face) => Some(Obstacle {
-            id: row.no,
-            centre: face.centre_mm,
-            footprint,
-            z: [face.z_mm - edge, face.z_mm],
-        }),
+    let (face, disp16) = match row.face() {
+        Some(face) => (
+            Obstacle {
+                id: row.no,
+                centre: face.centre_mm,
+                footprint,
+                z: [face.z_mm - edge, face.z_mm],
+            },
+            face.centre_disp16,
+        ),
         None => {
-            let [u, v] = inst.mask.centroid()?;
-            let p = map.point(u, v, target.centre_disp16)?;
+            let Some(p) = inst
+                .mask
+                .centroid()
+                .and_then(|[u, v]| map.point(u, v, target.centre_disp16))
+            else {
+                return;
+            };
             let top = occluded_top(&inst.mask, target_mask, target.centre_disp16, map)
                 .unwrap_or(f32::INFINITY);
-            Some(Obstacle {
+            let face = Obstacle {
                 id: row.no,
                 centre: [p[0], p[1]],
                 footprint,
                 z: [f32::NEG_INFINITY, top],
-            })
+            };
+            (face, target.centre_disp16)
+        }
+    };
+    let angle_deg = row.angle_deg.unwrap_or(0.0);
+    if let Some((centre, footprint)) = mask_cover(&inst.mask, angle_deg, disp16, map) {
+        out.push(Obstacle {
+            id: row.no,
+            centre,
+            footprint,
+            z: [f32::NEG_INFINITY, face.z[1]],
+        });
+    }
+    out.push(face);
+}
+
+/// The rectangle along axes turned by `angle_deg` around every pixel of
+/// `mask` mapped at disparity `disp16`: its centre and footprint. The
+/// extremes along a direction lie at the ends of the mask's runs.
+fn mask_cover(
+    mask: &Mask,
+    angle_deg: f32,
+    disp16: u16,
+    map: &impl PointMap,
+) -> Option<([f32; 2], Footprint)> {
+    let (s, c) = angle_deg.to_radians().sin_cos();
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for span in mask.spans() {
+        for x in [span.x0, span.x1 - 1] {
+            let p = map.point(x as f32, span.y as f32, disp16)?;
+            let local = [c * p[0] + s * p[1], -s * p[0] + c * p[1]];
+            for k in 0..2 {
+                lo[k] = lo[k].min(local[k]);
+                hi[k] = hi[k].max(local[k]);
+            }
         }
     }
+    if lo[0] > hi[0] {
+        return None;
+    }
+    let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    let centre = [c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]];
+    let half = [(hi[0] - lo[0]) / 2.0, (hi[1] - lo[1]) / 2.0];
+    Some((centre, Footprint::Rect { half, angle_deg }))
 }
 
 /// Whether a face at `z_mm` lies further than [`centre::ON_FACE_MM`] from
@@ -584,6 +646,37 @@ pub(crate) mod tests {
             )
             .unwrap();
         plan
+    }
+
+    /// A mask the segmenter merged over two 10 mm faces side by side at
+    /// 20 mm (84 x 42 px): what stands in the way is the whole of it, about
+    /// 20 x 10 mm, turned with the face, not one face's square.
+    #[test]
+    fn a_mask_over_two_faces_covers_both() {
+        let cam = DownCamera::standard();
+        let bbox = BBox {
+            x0: 600,
+            y0: 500,
+            x1: 684,
+            y1: 542,
+        };
+        let mask = Mask::from_fn(bbox, |_, _| true);
+        let disp16 = cam.disp16(20.0).round() as u16;
+        let (centre, footprint) = mask_cover(&mask, 0.0, disp16, &cam).unwrap();
+        let Footprint::Rect { half, angle_deg } = footprint else {
+            panic!("{footprint:?}");
+        };
+        // Pixel centres 83 and 41 px apart, 0.2375 mm each.
+        assert!((half[0] - 9.86).abs() < 0.05 && (half[1] - 4.87).abs() < 0.05);
+        assert_eq!(angle_deg, 0.0);
+        let mid = cam.point(641.5, 520.5, disp16).unwrap();
+        assert!((centre[0] - mid[0]).abs() < 0.01 && (centre[1] - mid[1]).abs() < 0.01);
+        // Turned by 90 deg the same mask is 10 x 20 mm along its axes.
+        let (_, turned) = mask_cover(&mask, 90.0, disp16, &cam).unwrap();
+        let Footprint::Rect { half, .. } = turned else {
+            panic!("{turned:?}");
+        };
+        assert!((half[0] - 4.87).abs() < 0.05 && (half[1] - 9.86).abs() < 0.05);
     }
 
     /// 10 mm is 42 px at 20 mm height with the standard camera

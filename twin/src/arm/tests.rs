@@ -433,7 +433,8 @@ fn gripper_jaws_blocked_by_a_neighbour() {
 
 #[test]
 fn pressing_into_the_stack_is_a_collision() {
-    let mut w = world(&[(1, [200.0, 0.0], 0.0), (2, [200.0, 8.0], 0.0)]);
+    // Cube 2 reaches 1 mm into the cup's 3 mm radius (its side at y = 2).
+    let mut w = world(&[(1, [200.0, 0.0], 0.0), (2, [200.0, 7.0], 0.0)]);
     w.cubes[1].pose.translation.vector.z = 15.0;
     let mut a = Arm::new(ArmConfig {
         tool: ToolKind::SuctionCup,
@@ -459,7 +460,7 @@ fn pressing_into_the_stack_is_a_collision() {
         .collect();
     assert!(collided.contains(&1) && collided.contains(&2), "{events:?}");
     assert!(
-        w.cubes[1].centre().y > 8.4,
+        w.cubes[1].centre().y > 7.4,
         "cube 2 pushed aside: {:?}",
         w.cubes[1].centre()
     );

@@ -41,17 +41,20 @@ pub struct ToolGeometry {
     pub push_aside: bool,
 }
 
+/// The defaults are the cell's default `[gripper]` and `[suction]` sizes
+/// (config/pickcell.toml), so a twin and a cell left at their defaults
+/// agree on the tool.
 impl Default for ToolGeometry {
     fn default() -> Self {
         ToolGeometry {
             suction_radius_mm: 2.0,
             max_tilt_deg: 15.0,
-            cup_radius_mm: 4.0,
+            cup_radius_mm: 3.0,
             body_length_mm: 30.0,
             contact_mm: 0.6,
-            jaw_open_mm: 16.0,
-            jaw_thickness_mm: 3.0,
-            jaw_width_mm: 6.0,
+            jaw_open_mm: 20.0,
+            jaw_thickness_mm: 4.0,
+            jaw_width_mm: 8.0,
             jaw_angle_tolerance_deg: 8.0,
             jaw_centre_tolerance_mm: 3.0,
             push_aside: false,
