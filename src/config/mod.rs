@@ -504,7 +504,8 @@ impl Default for Place {
 }
 
 /// Where the arm waits for a frame, out of the cameras' view, in the cell
-/// frame.
+/// frame; low enough that a jump from it to above the bin stays within the
+/// arm's reach (config/pickcell.toml).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Park {
@@ -519,7 +520,7 @@ impl Default for Park {
         Park {
             x_mm: 150.0,
             y_mm: 150.0,
-            z_mm: 60.0,
+            z_mm: 0.0,
             r_deg: 0.0,
         }
     }

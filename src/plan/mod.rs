@@ -469,12 +469,20 @@ fn obstacles(
             (face, target.centre_disp16)
         }
     };
-    let angle_deg = row.angle_deg.unwrap_or(0.0);
-    if let Some((centre, footprint)) = mask_cover(&inst.mask, angle_deg, disp16, map) {
+    // The whole cube lies within its edge of every pixel seen of it, along
+    // its own axes (within the diagonal along any others), so where a mask
+    // shows less than a whole face, its cube reaches that much further:
+    // under a neighbour, or beyond what the segmenter found.
+    let (angle_deg, reach) = match row.angle_deg {
+        Some(deg) => (deg, edge),
+        None => (0.0, edge * std::f32::consts::SQRT_2),
+    };
+    if let Some((centre, mut half)) = mask_cover(&inst.mask, angle_deg, disp16, map) {
+        half = half.map(|h| h.max(reach - h));
         out.push(Obstacle {
             id: row.no,
             centre,
-            footprint,
+            footprint: Footprint::Rect { half, angle_deg },
             z: [f32::NEG_INFINITY, face.z[1]],
         });
     }
@@ -482,14 +490,14 @@ fn obstacles(
 }
 
 /// The rectangle along axes turned by `angle_deg` around every pixel of
-/// `mask` mapped at disparity `disp16`: its centre and footprint. The
+/// `mask` mapped at disparity `disp16`: its centre and half extents. The
 /// extremes along a direction lie at the ends of the mask's runs.
 fn mask_cover(
     mask: &Mask,
     angle_deg: f32,
     disp16: u16,
     map: &impl PointMap,
-) -> Option<([f32; 2], Footprint)> {
+) -> Option<([f32; 2], [f32; 2])> {
     let (s, c) = angle_deg.to_radians().sin_cos();
     let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
     for span in mask.spans() {
@@ -508,7 +516,7 @@ fn mask_cover(
     let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
     let centre = [c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]];
     let half = [(hi[0] - lo[0]) / 2.0, (hi[1] - lo[1]) / 2.0];
-    Some((centre, Footprint::Rect { half, angle_deg }))
+    Some((centre, half))
 }
 
 /// Whether a face at `z_mm` lies further than [`centre::ON_FACE_MM`] from
@@ -662,20 +670,13 @@ pub(crate) mod tests {
         };
         let mask = Mask::from_fn(bbox, |_, _| true);
         let disp16 = cam.disp16(20.0).round() as u16;
-        let (centre, footprint) = mask_cover(&mask, 0.0, disp16, &cam).unwrap();
-        let Footprint::Rect { half, angle_deg } = footprint else {
-            panic!("{footprint:?}");
-        };
+        let (centre, half) = mask_cover(&mask, 0.0, disp16, &cam).unwrap();
         // Pixel centres 83 and 41 px apart, 0.2375 mm each.
         assert!((half[0] - 9.86).abs() < 0.05 && (half[1] - 4.87).abs() < 0.05);
-        assert_eq!(angle_deg, 0.0);
         let mid = cam.point(641.5, 520.5, disp16).unwrap();
         assert!((centre[0] - mid[0]).abs() < 0.01 && (centre[1] - mid[1]).abs() < 0.01);
         // Turned by 90 deg the same mask is 10 x 20 mm along its axes.
-        let (_, turned) = mask_cover(&mask, 90.0, disp16, &cam).unwrap();
-        let Footprint::Rect { half, .. } = turned else {
-            panic!("{turned:?}");
-        };
+        let (_, half) = mask_cover(&mask, 90.0, disp16, &cam).unwrap();
         assert!((half[0] - 4.87).abs() < 0.05 && (half[1] - 9.86).abs() < 0.05);
     }
 
