@@ -423,8 +423,8 @@ impl Planner {
 /// Besides its face, a row stands in the way wherever its mask is, up to the
 /// same top ([`mask_cover`]): a mask merged over two faces (#6) gets one
 /// face's depth and centre, and the other face, or a cube hidden under the
-/// join, would otherwise be no obstacle at all (session 17: two of the three
-/// picks in 2400 scenes that the twin's jaws found blocked).
+/// join, would otherwise be no obstacle at all (session 17: a pick the
+/// twin's jaws found blocked, and a jaw collision in the gripper demo).
 fn obstacles(
     row: &Row,
     inst: &Instance,
