@@ -20,8 +20,8 @@ use calib::StereoRig;
 
 use crate::config::{Config, EndEffector, StereoResolution};
 use crate::plan::contacts::{GripperParams, SuctionParams};
-use crate::plan::select::{self, Status, Why};
-use crate::plan::{Plan, PlanError, PlanParams, Planner, Tool};
+use crate::plan::select::{self, NoPick, Pick, Status, Why};
+use crate::plan::{Plan, PlanError, PlanParams, Planner, Row, Tool};
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
 use crate::vision::fuse::FuseParams;
@@ -424,6 +424,23 @@ impl Perception {
             let params = self.planner.params();
             self.plan.choice = select::choose(&self.plan.rows, &params.tool, params.bin_centre_mm);
         }
+    }
+
+    /// Choose again, passing each choice to `accept`, which rules out what
+    /// the cell cannot do ([`select::choose_accepted`]).
+    pub fn choose_accepted<T>(
+        &mut self,
+        accept: impl FnMut(&Row, &Pick) -> Result<T, Why>,
+    ) -> Result<T, NoPick> {
+        let params = self.planner.params();
+        let (choice, accepted) = select::choose_accepted(
+            &mut self.plan.rows,
+            &params.tool,
+            params.bin_centre_mm,
+            accept,
+        );
+        self.plan.choice = choice;
+        accepted
     }
 
     /// The left camera's rectification (rectified pixel to raw pixel).

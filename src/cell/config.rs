@@ -67,10 +67,12 @@ impl Default for CellConfig {
                 z_um: 30_000,
                 r_mdeg: 0,
             },
+            // The configuration's default [park]: higher, and approaches
+            // near the base pass J2's limit (session 17).
             park: Pose {
                 x_um: 150_000,
                 y_um: 150_000,
-                z_um: 60_000,
+                z_um: 0,
                 r_mdeg: 0,
             },
         }

@@ -60,6 +60,9 @@ struct DemoSummary {
     /// Set when the demo stopped the cell instead of waiting for a
     /// technician: "stuck" (nothing it could pick safely) or "fault".
     needed_technician: Option<&'static str>,
+    /// Why it was stuck (docs/cell.md): "Blocked", "Unmeasured",
+    /// "Skipped" or "Unreachable".
+    stuck_reason: Option<crate::cell::NoPickReason>,
     /// Over every plan of the run.
     perception: Accuracy,
     cycle_ms: std::collections::BTreeMap<&'static str, StageStats>,
@@ -320,6 +323,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         faults: summary.faults,
         final_state: summary.final_state.clone(),
         needed_technician: summary.needed_technician,
+        stuck_reason: summary.stuck_reason,
         perception: accuracy(&world, &summary.plans),
         cycle_ms: cycle_stats(&summary.cycle_times),
     };

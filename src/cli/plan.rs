@@ -117,7 +117,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let settings = PerceptionSettings::from_config(&config, &rig);
     let mut perception = Perception::new(&rig, settings, &model)
         .with_context(|| format!("setting up perception with model {}", model.display()))?;
-    let plan = perception.perceive(left.as_raw(), right.as_raw())?.clone();
+    perception.perceive(left.as_raw(), right.as_raw())?;
+    // The cell's choice: picks out of the arm's reach are ruled out, and
+    // the table says why; nothing-to-pick is in the table too.
+    let _ = PickGeometry::new(&config, &rig, tool_of(&config)).reachable_pick(&mut perception);
+    let plan = perception.plan().clone();
     let mut out = std::io::stdout().lock();
     if args.json {
         table::write_json_lines(&plan, &mut out)?;
@@ -453,6 +457,9 @@ pub struct Evaluator {
     grasp: PickGeometry,
     /// The twin's tool at the configured sizes, which judges that pick.
     tool: ToolGeometry,
+    /// The last scene's pick within the arm's reach: the row's number and
+    /// where the cell puts the tool.
+    picked: Option<(u32, Pose)>,
 }
 
 impl Evaluator {
@@ -481,18 +488,14 @@ impl Evaluator {
             edge_mm: config.workpiece.edge_mm as f32,
             grasp,
             tool: tool_geometry(config),
+            picked: None,
         })
     }
 
     /// Where the cell puts the tool for the last scene's chosen pick, and
     /// the row's number.
     pub fn pick_pose(&self) -> Option<(u32, Pose)> {
-        let plan = self.perception.plan();
-        let Choice::Pick(pick) = &plan.choice else {
-            return None;
-        };
-        let row = &plan.rows[pick.row];
-        Some((row.no, self.grasp.grasp_pose(row, pick.turn)?))
+        self.picked
     }
 
     /// The chosen pick tried on the true scene: the twin's tool at the pose
@@ -553,6 +556,7 @@ impl Evaluator {
             .collect();
         let started = Instant::now();
         self.perception.perceive(&pair.left, &pair.right)?;
+        self.picked = self.grasp.reachable_pick(&mut self.perception).ok();
         let capture_to_plan = started.elapsed();
         let plan = self.perception.plan();
         let covers = covered_faces(

@@ -6,6 +6,7 @@
 mod arm_link;
 mod console;
 pub(crate) mod perceiver;
+pub(crate) mod reach;
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
@@ -16,8 +17,8 @@ use calib::StereoRig;
 
 use crate::arm::{Arm, ArmTimeouts};
 use crate::cell::{
-    Action, Cell, CellConfig, Command, Event, Millis, Notify, Pose, Record, State, Timeouts,
-    ToolKind,
+    Action, Cell, CellConfig, Command, Event, Millis, NoPickReason, Notify, Pose, Record, State,
+    Timeouts, ToolKind,
 };
 use crate::config::{self, Config};
 use crate::console::tty::{self as console_tty, Request};
@@ -61,6 +62,8 @@ pub struct Summary {
     /// Why the cell was stopped for want of a technician
     /// (`stop_for_technician`): "stuck" or "fault".
     pub needed_technician: Option<&'static str>,
+    /// The reason of the cell's last `Stuck` record, if it gave up.
+    pub stuck_reason: Option<NoPickReason>,
     pub picks: u32,
     pub failed_grasps: u32,
     pub faults: u32,
@@ -226,6 +229,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let mut summary = Summary {
         final_state: String::new(),
         needed_technician: None,
+        stuck_reason: None,
         picks: 0,
         failed_grasps: 0,
         faults: 0,
@@ -240,7 +244,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     let mut in_tray: u16 = 0;
     let mut last_in_bin = 0u16;
     let mut started = false;
-    let mut stuck = false;
+    let mut stuck = None;
     let mut stopping = false;
     let mut actions = Vec::with_capacity(crate::cell::MAX_ACTIONS);
     let mut pending = vec![ready];
@@ -259,7 +263,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                 actions.push(action);
             }
             recorder.record(t, &event, &actions, &cell)?;
-            stuck |= gave_up(&actions);
+            stuck = gave_up(&actions).or(stuck);
             io.note_skipped(&cell);
             for action in &actions {
                 io.execute(action)?;
@@ -287,11 +291,12 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
         }
         let needs = match cell.state() {
             State::Fault => Some("fault"),
-            _ if stuck => Some("stuck"),
+            _ if stuck.is_some() => Some("stuck"),
             _ => None,
         };
         if stop_for_technician && needs.is_some() && !stopping {
             summary.needed_technician = needs;
+            summary.stuck_reason = stuck;
             stopping = true;
             pending.push(Event::Shutdown);
             continue;
@@ -310,7 +315,7 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
                     fired.push(action);
                 }
                 recorder.record(t, &Event::Tick, &fired, &cell)?;
-                stuck |= gave_up(&fired);
+                stuck = gave_up(&fired).or(stuck);
                 for action in &fired {
                     io.execute(action)?;
                 }
@@ -417,11 +422,13 @@ pub fn run(options: RunOptions) -> anyhow::Result<Summary> {
     Ok(summary)
 }
 
-/// Whether the cell gave up among these actions (it then waits, Idle).
-fn gave_up(actions: &[Action]) -> bool {
-    actions
-        .iter()
-        .any(|a| matches!(a, Action::Log(Record::Stuck { .. })))
+/// Why the cell gave up among these actions, if it did (it then waits,
+/// Idle).
+fn gave_up(actions: &[Action]) -> Option<NoPickReason> {
+    actions.iter().find_map(|a| match a {
+        Action::Log(Record::Stuck { reason }) => Some(*reason),
+        _ => None,
+    })
 }
 
 fn spawn_perceiver(

@@ -13,8 +13,11 @@ use crate::cell::{NoPickReason, PickTarget, Pose, Stage, ToolKind};
 use crate::config::Config;
 use crate::perception::{Perception, StageTimes};
 use crate::plan::contacts::Turn;
-use crate::plan::select::{Choice, NoPick};
+use crate::plan::select::{NoPick, Why};
 use crate::plan::{table, Plan, Row};
+use twin::arm::kinematics::Unreachable;
+
+use super::reach::Reach;
 
 /// What the control loop asks of the perception thread.
 // `Plan` carries its bounded skip list by value (256 bytes): a job is sent
@@ -91,6 +94,7 @@ pub struct PickGeometry {
     /// The wrist (J4) turns the tool at most this far either way from the
     /// arm's radial direction (config `gripper.max_angle_deg`).
     pub max_wrist_deg: f64,
+    pub reach: Reach,
 }
 
 impl PickGeometry {
@@ -105,6 +109,7 @@ impl PickGeometry {
             same_workpiece_mm: config.workpiece.position_tolerance_mm,
             edge_mm: config.workpiece.edge_mm,
             max_wrist_deg: config.gripper.max_angle_deg,
+            reach: Reach::new(config),
         }
     }
 
@@ -120,9 +125,10 @@ impl PickGeometry {
     /// cup (round, on a face whose angle repeats every quarter turn) every
     /// quarter; of those, the pose asks for the wrist angle nearest its
     /// middle. Beyond `max_wrist_deg` the arm would stop with a J4 limit
-    /// alarm, so that pick is unreachable (`None`).
-    pub fn grasp_pose(&self, row: &Row, turn: Option<(Turn, f32)>) -> Option<Pose> {
-        let face = row.face()?;
+    /// alarm, so that pick is unreachable, and so is one whose moves leave
+    /// the arm's workspace ([`Reach::check`]).
+    pub fn grasp_pose(&self, row: &Row, turn: Option<(Turn, f32)>) -> Result<Pose, Unreachable> {
+        let face = row.face().expect("a chosen row has a face");
         let [x, y] = face.centre_mm.map(f64::from);
         let z = self.stage_z_mm + f64::from(face.z_mm) - self.grasp_depth_mm;
         let r = turn.map_or(row.angle_deg.unwrap_or(0.0), |(_, jaw_deg)| jaw_deg);
@@ -133,13 +139,28 @@ impl PickGeometry {
         };
         let wrist = (f64::from(r) - base + period / 2.0).rem_euclid(period) - period / 2.0;
         if wrist.abs() > self.max_wrist_deg {
-            return None;
+            return Err(Unreachable::JointLimit {
+                joint: 4,
+                upper: wrist > 0.0,
+            });
         }
-        Some(Pose {
+        let pose = Pose {
             x_um: um(x),
             y_um: um(y),
             z_um: um(z),
             r_mdeg: um(base + wrist),
+        };
+        self.reach.check(&pose).map(|()| pose)
+    }
+
+    /// The plan's pick and where the tool takes it; where the arm cannot,
+    /// that workpiece is ruled out (`Why::OutOfReach`) and the plan's next
+    /// choice is tried, until nothing is left and the plan says why.
+    pub fn reachable_pick(&self, perception: &mut Perception) -> Result<(u32, Pose), NoPick> {
+        perception.choose_accepted(|row, pick| {
+            self.grasp_pose(row, pick.turn)
+                .map(|pose| (pick.no, pose))
+                .map_err(Why::OutOfReach)
         })
     }
 }
@@ -199,7 +220,7 @@ impl Perceiver {
                     Outcome::Planned {
                         epoch,
                         frame_seq,
-                        pick: self.pick(self.perception.plan()),
+                        pick: self.pick(),
                     }
                 }
             };
@@ -282,32 +303,23 @@ impl Perceiver {
         }
     }
 
-    fn pick(&self, plan: &Plan) -> Result<PickTarget, NoPickReason> {
-        match &plan.choice {
-            Choice::Pick(pick) => {
-                let row = plan
-                    .rows
-                    .iter()
-                    .find(|r| r.no == pick.no)
-                    .ok_or(NoPickReason::Unreachable)?;
-                let pose = self
-                    .geometry
-                    .grasp_pose(row, pick.turn)
-                    .ok_or(NoPickReason::Unreachable)?;
-                Ok(PickTarget {
-                    workpiece: row.no as u16,
-                    pose,
-                    tool: self.geometry.tool,
-                })
-            }
-            Choice::None(why) => Err(no_pick_reason(why)),
-        }
+    fn pick(&mut self) -> Result<PickTarget, NoPickReason> {
+        let (no, pose) = self
+            .geometry
+            .reachable_pick(&mut self.perception)
+            .map_err(|why| no_pick_reason(&why))?;
+        Ok(PickTarget {
+            workpiece: no as u16,
+            pose,
+            tool: self.geometry.tool,
+        })
     }
 }
 
 /// The cell's reason for a plan without a pick: blocked where anything is
 /// (taking a neighbour may free it), unmeasured where only the plan's own
-/// doubts stand in the way.
+/// doubts stand in the way, unreachable where the rest is out of the
+/// arm's reach.
 fn no_pick_reason(why: &NoPick) -> NoPickReason {
     match *why {
         NoPick::EmptyBin => NoPickReason::Skipped,
@@ -319,6 +331,11 @@ fn no_pick_reason(why: &NoPick) -> NoPickReason {
             centre_uncertain,
             ..
         } if no_depth + no_angle + weak_angle + centre_uncertain > 0 => NoPickReason::Unmeasured,
+        NoPick::Unpickable {
+            blocked: 0,
+            out_of_reach,
+            ..
+        } if out_of_reach > 0 => NoPickReason::Unreachable,
         NoPick::Unpickable { .. } => NoPickReason::Blocked,
     }
 }
@@ -327,7 +344,12 @@ fn no_pick_reason(why: &NoPick) -> NoPickReason {
 mod tests {
     use super::*;
 
-    fn unpickable(blocked: usize, centre_uncertain: usize, tilted: usize) -> NoPick {
+    fn unpickable(
+        blocked: usize,
+        centre_uncertain: usize,
+        tilted: usize,
+        out_of_reach: usize,
+    ) -> NoPick {
         NoPick::Unpickable {
             blocked,
             tilted,
@@ -337,6 +359,7 @@ mod tests {
             centre_uncertain,
             tool_does_not_fit: 0,
             skipped: 0,
+            out_of_reach,
         }
     }
 
@@ -348,6 +371,7 @@ mod tests {
             same_workpiece_mm: 3.0,
             edge_mm: 10.0,
             max_wrist_deg: 90.0,
+            reach: Reach::new(&Config::default()),
         }
     }
 
@@ -395,17 +419,50 @@ mod tests {
             max_wrist_deg: 60.0,
             ..gripper
         };
-        assert_eq!(stiff.grasp_pose(&row, turned), None);
+        assert_eq!(
+            stiff.grasp_pose(&row, turned),
+            Err(Unreachable::JointLimit {
+                joint: 4,
+                upper: true
+            })
+        );
+    }
+
+    /// A face the arm cannot reach is no pick (the default stage at z -60,
+    /// 140 mm from the base), and a plan left with only such faces says
+    /// so: the arm would only raise an alarm.
+    #[test]
+    fn a_face_out_of_reach_is_no_pick() {
+        let near_base = crate::plan::select::tests::row(1, 1, 1.0, 140.0, "|");
+        let cup = geometry(ToolKind::Suction);
+        assert!(matches!(
+            cup.grasp_pose(&near_base, None),
+            Err(Unreachable::JointLimit { .. })
+        ));
+        assert_eq!(
+            no_pick_reason(&unpickable(0, 0, 0, 2)),
+            NoPickReason::Unreachable
+        );
+        assert_eq!(
+            no_pick_reason(&unpickable(1, 0, 0, 2)),
+            NoPickReason::Blocked
+        );
     }
 
     #[test]
     fn a_plan_stuck_on_its_own_doubts_says_so() {
         assert_eq!(
-            no_pick_reason(&unpickable(0, 2, 0)),
+            no_pick_reason(&unpickable(0, 2, 0, 0)),
             NoPickReason::Unmeasured
         );
-        assert_eq!(no_pick_reason(&unpickable(1, 2, 0)), NoPickReason::Blocked);
-        assert_eq!(no_pick_reason(&unpickable(0, 0, 1)), NoPickReason::Blocked);
+        assert_eq!(
+            no_pick_reason(&unpickable(1, 2, 0, 0)),
+            NoPickReason::Blocked
+        );
+        assert_eq!(
+            no_pick_reason(&unpickable(0, 0, 1, 0)),
+            NoPickReason::Blocked
+        );
         assert_eq!(no_pick_reason(&NoPick::EmptyBin), NoPickReason::Skipped);
     }
 }

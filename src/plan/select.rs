@@ -22,6 +22,7 @@ use super::contacts::{turns, Contacts, Turn};
 use super::{Row, Tool};
 use crate::vision::angle::{EdgeAngle, MIN_LINES};
 use crate::vision::fuse::DepthFlag;
+use twin::arm::kinematics::Unreachable;
 
 /// Why a workpiece cannot be taken now.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -46,6 +47,9 @@ pub enum Why {
     ToolDoesNotFit,
     /// The cell gave up on the workpiece at this place after failed grasps.
     Skipped,
+    /// The arm cannot make the moves of taking it (set by the cell, which
+    /// knows the arm: [`crate::controller::reach`]).
+    OutOfReach(Unreachable),
 }
 
 impl fmt::Display for Why {
@@ -122,6 +126,7 @@ impl fmt::Display for Why {
             Why::Blocked => f.write_str("blocked"),
             Why::ToolDoesNotFit => f.write_str("the gripper does not fit this cube"),
             Why::Skipped => f.write_str("given up after failed grasps"),
+            Why::OutOfReach(why) => write!(f, "out of the arm's reach: {why}"),
         }
     }
 }
@@ -174,6 +179,7 @@ pub enum NoPick {
         centre_uncertain: usize,
         tool_does_not_fit: usize,
         skipped: usize,
+        out_of_reach: usize,
     },
 }
 
@@ -190,6 +196,7 @@ impl fmt::Display for NoPick {
                 centre_uncertain,
                 tool_does_not_fit,
                 skipped,
+                out_of_reach,
             } => {
                 let parts = [
                     (*blocked, "blocked"),
@@ -200,6 +207,7 @@ impl fmt::Display for NoPick {
                     (*centre_uncertain, "partly hidden or not one face"),
                     (*tool_does_not_fit, "too big or small for the gripper"),
                     (*skipped, "given up after failed grasps"),
+                    (*out_of_reach, "out of the arm's reach"),
                 ];
                 let total: usize = parts.iter().map(|p| p.0).sum();
                 f.write_str("nothing can be picked safely:")?;
@@ -343,6 +351,7 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
             centre_uncertain: count(|w| matches!(w, Why::CentreUncertain { .. } | Why::NoExtent)),
             tool_does_not_fit: count(|w| matches!(w, Why::ToolDoesNotFit)),
             skipped: count(|w| matches!(w, Why::Skipped)),
+            out_of_reach: count(|w| matches!(w, Why::OutOfReach(_))),
         });
     };
     let turn = match (tool, &row.contacts, row.angle_deg) {
@@ -362,6 +371,28 @@ pub fn choose(rows: &[Row], tool: &Tool, bin_centre_mm: [f32; 2]) -> Choice {
         no: row.no,
         turn,
     })
+}
+
+/// [`choose`], then `accept` on the choice: a pick it refuses is ruled out
+/// with the reason it gives (the cell's own, such as the arm's reach) and
+/// the next best is chosen, until one is accepted or none is left.
+pub fn choose_accepted<T>(
+    rows: &mut [Row],
+    tool: &Tool,
+    bin_centre_mm: [f32; 2],
+    mut accept: impl FnMut(&Row, &Pick) -> Result<T, Why>,
+) -> (Choice, Result<T, NoPick>) {
+    loop {
+        let choice = choose(rows, tool, bin_centre_mm);
+        let pick = match choice {
+            Choice::Pick(pick) => pick,
+            Choice::None(why) => return (choice, Err(why)),
+        };
+        match accept(&rows[pick.row], &pick) {
+            Ok(accepted) => return (choice, Ok(accepted)),
+            Err(why) => rows[pick.row].status = Status::Unpickable(why),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -528,6 +559,7 @@ pub(crate) mod tests {
                 centre_uncertain: 1,
                 tool_does_not_fit: 0,
                 skipped: 0,
+                out_of_reach: 0,
             })
         );
         let Choice::None(why) = c else { panic!() };
@@ -563,5 +595,26 @@ pub(crate) mod tests {
         });
         let (_, c) = decide(vec![r], &s);
         assert_eq!(c.picked(), Some(0));
+    }
+
+    /// The cell refuses the best pick (out of the arm's reach): it is ruled
+    /// out with that reason and the next best is chosen; with every pick
+    /// refused, the plan counts why.
+    #[test]
+    fn a_refused_pick_gives_way_to_the_next_best() {
+        let g = gripper();
+        let (mut rows, _) = decide(vec![row(1, 2, 1.0, 0.0, "|"), row(2, 1, 1.0, 0.0, "|")], &g);
+        let far = Why::OutOfReach(Unreachable::OutOfWorkspace);
+        let refuse_1 = |r: &Row, p: &Pick| if r.no == 1 { Err(far) } else { Ok(p.no) };
+        let (choice, taken) = choose_accepted(&mut rows, &g, [0.0; 2], refuse_1);
+        assert_eq!(taken, Ok(2));
+        assert_eq!(choice.picked(), Some(2));
+        assert_eq!(rows[0].status, Status::Unpickable(far));
+        let (choice, taken) = choose_accepted(&mut rows, &g, [0.0; 2], |_, _| Err::<(), _>(far));
+        let Choice::None(why @ NoPick::Unpickable { out_of_reach, .. }) = choice else {
+            panic!("{choice:?}");
+        };
+        assert_eq!(out_of_reach, 2);
+        assert_eq!(taken, Err(why));
     }
 }

@@ -66,7 +66,7 @@ impl Default for ToolBias {
 }
 
 /// Why a target cannot be reached; each maps to the alarm the firmware raises.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error, serde::Serialize)]
 pub enum Unreachable {
     #[error("target out of the workspace (no inverse solution)")]
     OutOfWorkspace,
