@@ -173,7 +173,10 @@ def twin_pair(args, tmp):
         saved = json.load(f)
     dmin, dmax = saved["band"]
     band = (dmin, dmin + (dmax - dmin) // 16 * 16)
-    roi = tuple(saved["roi"])
+    # OpenCV matches only where the whole band lies in the right image; our
+    # four- and eight-path kernels also left of that (docs/stereo.md,
+    # round 10). Compare both on OpenCV's region.
+    roi = (max(saved["roi"][0], band[1] - 1), *saved["roi"][1:])
     left = cv2.imread(os.path.join(rect, "left.png"), cv2.IMREAD_GRAYSCALE)
     right = cv2.imread(os.path.join(rect, "right.png"), cv2.IMREAD_GRAYSCALE)
     gt = read_pfm(os.path.join(rect, "truth-disparity.pfm"))

@@ -1,12 +1,14 @@
 //! `pickcell demo` end to end: the twin's arm on a pty, its cameras on
 //! iceoryx2, the whole perception chain and the cell, on the 5 mm
-//! reference scene, with either tool.
+//! reference scene with either tool, and on a bin with a cube out of the
+//! arm's reach.
 
 use std::path::Path;
 use std::process::Command;
 
-fn demo(tool: &str, out: &Path) -> (bool, serde_json::Value) {
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenes/ref-5mm.toml");
+const REF_5MM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenes/ref-5mm.toml");
+
+fn demo(tool: &str, scene: &Path, out: &Path) -> (bool, serde_json::Value) {
     let status = Command::new(env!("CARGO_BIN_EXE_pickcell"))
         .args(["demo", "--speed", "20", "--tool", tool, "--scene", scene])
         .arg("--out")
@@ -20,7 +22,7 @@ fn demo(tool: &str, out: &Path) -> (bool, serde_json::Value) {
 #[test]
 fn the_cup_empties_the_5mm_reference_bin() {
     let out = tempfile::tempdir().unwrap();
-    let (ok, summary) = demo("suction-cup", out.path());
+    let (ok, summary) = demo("suction-cup", Path::new(REF_5MM), out.path());
     assert!(ok, "{summary:#}");
     assert_eq!(summary["final_state"], "Done");
     assert_eq!(summary["tray_count"], 5);
@@ -34,11 +36,49 @@ fn the_cup_empties_the_5mm_reference_bin() {
 #[test]
 fn the_gripper_stops_safely_where_its_jaws_do_not_fit() {
     let out = tempfile::tempdir().unwrap();
-    let (ok, summary) = demo("gripper", out.path());
+    let (ok, summary) = demo("gripper", Path::new(REF_5MM), out.path());
     assert!(!ok, "{summary:#}");
     assert_eq!(summary["tool"], "gripper");
     assert_eq!(summary["needed_technician"], "stuck");
     assert_eq!(summary["final_state"], "Stopped");
     assert_eq!(summary["tray_count"], 2);
+    assert_eq!(summary["collisions"], 0);
+}
+
+/// Two cubes: one in the middle of the bin, one at its inner edge, 152 mm
+/// from the arm's base, where the Magician reaches no lower than about
+/// z -48 mm and the stage lies at -60. The cell takes the first, then stops
+/// as stuck because the other is out of reach; before the reach check it
+/// sent the arm there, which stopped with a limit alarm: a fault.
+#[test]
+fn a_cube_out_of_reach_stops_the_cell_as_stuck_not_as_a_fault() {
+    let out = tempfile::tempdir().unwrap();
+    let scene = out.path().join("edge.toml");
+    std::fs::write(
+        &scene,
+        r#"
+[bin]
+size_mm = [120.0, 100.0]
+wall_mm = 20.0
+centre_mm = [200.0, 50.0]
+
+[[cube]]
+edge_mm = 10.0
+centre_mm = [225.0, 60.0, 5.0]
+yaw_deg = 10.0
+
+[[cube]]
+edge_mm = 10.0
+centre_mm = [151.0, 15.0, 5.0]
+yaw_deg = 0.0
+"#,
+    )
+    .unwrap();
+    let (ok, summary) = demo("suction-cup", &scene, &out.path().join("run"));
+    assert!(!ok, "{summary:#}");
+    assert_eq!(summary["needed_technician"], "stuck");
+    assert_eq!(summary["stuck_reason"], "Unreachable");
+    assert_eq!(summary["tray_count"], 1);
+    assert_eq!(summary["faults"], 0);
     assert_eq!(summary["collisions"], 0);
 }

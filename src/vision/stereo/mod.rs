@@ -82,11 +82,24 @@ impl Roi {
         }
     }
 
-    /// Shrink to the pixels whose whole band lies inside the right image:
-    /// `x - d >= 0` for every searched `d`.
-    pub fn clip(self, width: usize, height: usize, band: Band) -> Roi {
+    /// Shrink to the pixels the kernel can match. The two-pass kernels
+    /// (four and eight paths) match every pixel with a searched `d` inside
+    /// the right image (`x >= dmin`): a disparity past the image's edge
+    /// costs as a padding lane and never wins. The one-pass kernel
+    /// ([`Paths::FourDown`]) needs the whole band inside: `x - d >= 0` for
+    /// every searched `d`.
+    ///
+    /// Why the two-pass kernels do not: with a band as wide as the cell's
+    /// working volume makes it (about 280 px at the default rig), the
+    /// strip left of `dmax` is the bin's near side, where the true
+    /// disparities are small; clipped, it had no depth at all.
+    pub fn clip(self, width: usize, height: usize, band: Band, paths: Paths) -> Roi {
+        let first = match paths {
+            Paths::FourDown => band.dmax.saturating_sub(1),
+            Paths::Four | Paths::Eight => band.dmin,
+        };
         Roi {
-            x0: self.x0.max(usize::from(band.dmax.saturating_sub(1))),
+            x0: self.x0.max(usize::from(first)),
             y0: self.y0,
             x1: self.x1.min(width),
             y1: self.y1.min(height),
@@ -326,7 +339,7 @@ impl StereoMatcher {
             }
             None => (width, height, band, roi),
         };
-        let clipped = roi.clip(width, height, band);
+        let clipped = roi.clip(width, height, band, params.paths);
         if clipped.is_empty() {
             return Err(StereoError::EmptyRoi {
                 x0: clipped.x0,

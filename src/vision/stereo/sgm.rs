@@ -71,6 +71,10 @@ pub struct Workspace {
     census_tmp: Vec<u16>,
     /// [`PAD_COST`] on the padding lanes of a disparity vector, else 0.
     pad: Vec<u16>,
+    /// `dp` zeros, then `dp` times [`PAD_COST`]: read from `dp - n`, the
+    /// lanes from `n` on get it ([`cost_row`]'s disparities past the right
+    /// image's edge).
+    off_image: Vec<u16>,
     cost: Vec<u16>,
     /// Rows x vertical directions x ROI width x padded band: the downward paths.
     down: Vec<u8>,
@@ -120,6 +124,9 @@ impl Workspace {
             census_right: vec![0; rows * PLANES * (w + dp)],
             census_tmp: vec![0; PLANES * w],
             pad: (0..dp).map(|k| if k < d { 0 } else { PAD_COST }).collect(),
+            off_image: (0..2 * dp)
+                .map(|k| if k < dp { 0 } else { PAD_COST })
+                .collect(),
             cost: vec![0; group * rw * dp],
             // Only the two-pass kernel keeps the downward paths.
             down: match paths {
@@ -280,8 +287,9 @@ unsafe fn add_into<L: Lanes>(sum: *mut u16) -> impl FnMut(usize, L::V) {
 use census::PLANES;
 
 /// Matching costs of band row `r` for every ROI pixel (`dp` = `g.padded()` each) into row `slot` of
-/// `cost`; the padding lanes get [`PAD_COST`] on top of their Hamming
-/// distance.
+/// `cost`; the padding lanes, and the disparities that reach past the
+/// right image's left edge (`x - d < 0`, read from the zeros after the
+/// reversed row), get [`PAD_COST`] on top of their Hamming distance.
 #[inline(always)]
 unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: usize, dp: usize) {
     let (w, d) = (g.width, g.count());
@@ -289,11 +297,15 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
     let left = &ws.census_left[r * PLANES * w..(r + 1) * PLANES * w];
     let right = &ws.census_right[r * PLANES * stride..(r + 1) * PLANES * stride];
     let pad = ws.pad.as_ptr();
+    let off_image = ws.off_image.as_ptr();
     let cost = &mut ws.cost[slot * g.roi_width() * dp..(slot + 1) * g.roi_width() * dp];
     for (i, x) in (g.roi.x0..g.roi.x1).enumerate() {
         // Reversed right row: right code of x - dmin - k sits at
         // w - 1 - x + dmin + k, so the band is one contiguous run.
         let start = w - 1 - x + usize::from(g.band.dmin);
+        // Disparities inside the right image: the lanes from `inside` on
+        // reach past its left edge.
+        let inside = (x + 1 - usize::from(g.band.dmin)).min(d);
         let out = cost[i * dp..(i + 1) * dp].as_mut_ptr();
         // Not `array::map`: see [`steps`].
         let mut planes = [L::splat(0); PLANES];
@@ -302,11 +314,14 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
         }
         for k in (0..dp / L::N).map(|k| k * L::N) {
             debug_assert!((PLANES - 1) * stride + start + k + L::N <= right.len());
-            // SAFETY: start + dp <= stride (the ROI keeps x >= dmax - 1), so
-            // every plane read stays in this row; out and pad hold dp.
+            // SAFETY: start + dp <= stride (the ROI keeps x >= dmin), so
+            // every plane read stays in this row; out and pad hold dp,
+            // off_image 2 dp, and dp - inside + k + N <= 2 dp.
             unsafe {
                 let h = L::hamming(&planes, right.as_ptr().add(start + k), stride);
-                let h = if k + L::N > d {
+                let h = if inside < d && k + L::N > inside {
+                    L::adds(h, L::load(off_image.add(dp - inside + k)))
+                } else if k + L::N > d {
                     L::adds(h, L::load(pad.add(k)))
                 } else {
                     h
@@ -1324,11 +1339,13 @@ fn finish_pixel(
     } else {
         right.disp[xr]
     };
-    // Parabola through the neighbours, where both are real disparities.
+    // Parabola through the neighbours, where both are real disparities
+    // (in the band, and inside the right image: `cost_row`).
     let (sp, sn, sc) = (i32::from(sp), i32::from(sn), i32::from(min_cost));
     let denom2 = (sp + sn - 2 * sc).max(1);
     let offset = ((sp - sn) * 16 + denom2) / (denom2 * 2);
-    let inner = best > 0 && best + 1 < d;
+    let inside = d.min(x + 1 - usize::from(g.band.dmin));
+    let inner = best > 0 && best + 1 < inside;
     let d16 = (dmin + best as i32) * 16 + if inner { offset } else { 0 };
     if unique {
         d16 as u16

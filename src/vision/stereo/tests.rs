@@ -43,16 +43,21 @@ fn a_fronto_parallel_plane_is_found_to_an_eighth() {
         let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(1, paths)).unwrap();
         let mut out = vec![0; w * h];
         m.compute(&left, &right, &mut out).unwrap();
-        plane_is_found(&m, &out, w);
+        plane_is_found(&m, paths, &out, w);
     }
 }
 
-/// The inner ROI of `out` holds the plane at 23 px, outside it nothing.
-fn plane_is_found(m: &StereoMatcher, out: &[u16], w: usize) {
+/// The inner ROI of `out` holds the plane at 23 px (right of the band's
+/// width, where every searched match is in view), outside it nothing.
+fn plane_is_found(m: &StereoMatcher, paths: Paths, out: &[u16], w: usize) {
     let roi = m.roi();
-    assert_eq!(roi.x0, 41);
+    let first = match paths {
+        Paths::FourDown => 41,
+        Paths::Four | Paths::Eight => 10,
+    };
+    assert_eq!(roi.x0, first);
     let inner: Vec<u16> = (roi.y0 + 4..roi.y1 - 4)
-        .flat_map(|y| (roi.x0 + 5..roi.x1 - 5).map(move |x| (x, y)))
+        .flat_map(|y| (41 + 5..roi.x1 - 5).map(move |x| (x, y)))
         .map(|(x, y)| out[y * w + x])
         .collect();
     let good = inner.iter().filter(|&&d| d.abs_diff(23 * 16) <= 2).count();
@@ -65,6 +70,32 @@ fn plane_is_found(m: &StereoMatcher, out: &[u16], w: usize) {
         out[..roi.x0].iter().all(|&d| d == INVALID_DISPARITY),
         "left of the ROI is invalid"
     );
+}
+
+/// Left of the band's width some searched matches lie past the right
+/// image's edge; the two-pass kernels still match there, among the rest
+/// (the cell's bin has its near side in that strip). Where the true match
+/// itself is out of view (x < 14 here) nothing is promised: like an
+/// occlusion, the left-right check refuses only some of it.
+#[test]
+fn pixels_left_of_the_band_width_are_matched_where_their_match_is_in_view() {
+    let (w, h) = (160, 96);
+    let (left, right) = pair(w, h, |_, _| 14);
+    let band = Band { dmin: 10, dmax: 42 };
+    for paths in [Paths::Four, Paths::Eight] {
+        let mut m = StereoMatcher::new(w, h, band, Roi::full(w, h), params(1, paths)).unwrap();
+        let mut out = vec![0; w * h];
+        m.compute(&left, &right, &mut out).unwrap();
+        let out = &out;
+        let at = |x: usize| (4..h - 4).map(move |y| out[y * w + x]);
+        let strip: Vec<u16> = (14 + 5..41).flat_map(at).collect();
+        let good = strip.iter().filter(|&&d| d.abs_diff(14 * 16) <= 2).count();
+        assert!(
+            good * 100 >= strip.len() * 98,
+            "{paths:?}: {good} of {} within 1/8 px",
+            strip.len()
+        );
+    }
 }
 
 #[test]
@@ -156,7 +187,7 @@ fn flat_penalties_hold_a_faint_noisy_plane() {
         let roi = m.roi();
         let out = &out;
         let inner: Vec<u16> = (roi.y0 + 4..roi.y1 - 4)
-            .flat_map(|y| (roi.x0 + 5..roi.x1 - 5).map(move |x| out[y * w + x]))
+            .flat_map(|y| (usize::from(band.dmax) + 5..roi.x1 - 5).map(move |x| out[y * w + x]))
             .collect();
         let good = inner.iter().filter(|&&d| d.abs_diff(23 * 16) <= 8).count();
         good as f64 / inner.len() as f64
