@@ -10,7 +10,8 @@ const REF_5MM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenes/ref-5m
 
 fn demo(tool: &str, scene: &Path, out: &Path) -> (bool, serde_json::Value) {
     let status = Command::new(env!("CARGO_BIN_EXE_pickcell"))
-        .args(["demo", "--speed", "20", "--tool", tool, "--scene", scene])
+        .args(["demo", "--speed", "20", "--tool", tool, "--scene"])
+        .arg(scene)
         .arg("--out")
         .arg(out)
         .status()
