@@ -274,6 +274,10 @@ impl Perceiver {
         {
             return Outcome::Failed(format!("frame {frame_seq}: {e}"));
         }
+        // So that the report shows the cell's choice, with the rows out of
+        // the arm's reach ruled out; `Job::Plan` checks again after its
+        // skip list.
+        let _ = self.geometry.reachable_pick(&mut self.perception);
         let plan = self.perception.plan();
         let times = self.perception.times();
         if times.total() > self.budget {
