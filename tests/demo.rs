@@ -46,11 +46,11 @@ fn the_gripper_stops_safely_where_its_jaws_do_not_fit() {
     assert_eq!(summary["collisions"], 0);
 }
 
-/// Two cubes: one in the middle of the bin, one at its inner edge, 152 mm
+/// Two cubes in the default bin: one in its middle, one at its inner edge, 152 mm
 /// from the arm's base, where the Magician reaches no lower than about
 /// z -48 mm and the stage lies at -60. The cell takes the first, then stops
-/// as stuck because the other is out of reach; before the reach check it
-/// sent the arm there, which stopped with a limit alarm: a fault.
+/// as stuck because the other is out of reach. Sent there, the arm (the
+/// twin's, by the same kinematics) would stop with a limit alarm: a fault.
 #[test]
 fn a_cube_out_of_reach_stops_the_cell_as_stuck_not_as_a_fault() {
     let out = tempfile::tempdir().unwrap();
@@ -58,11 +58,6 @@ fn a_cube_out_of_reach_stops_the_cell_as_stuck_not_as_a_fault() {
     std::fs::write(
         &scene,
         r#"
-[bin]
-size_mm = [120.0, 100.0]
-wall_mm = 20.0
-centre_mm = [200.0, 50.0]
-
 [[cube]]
 edge_mm = 10.0
 centre_mm = [225.0, 60.0, 5.0]
