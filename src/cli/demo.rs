@@ -5,7 +5,6 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use clap::ValueEnum;
 use serde::Serialize;
 
 use super::twin::Tool;
@@ -204,11 +203,7 @@ fn start_twin(
             &config.ipc.service,
         ])
         .arg("--tool")
-        .arg(
-            tool.to_possible_value()
-                .expect("every tool has a name")
-                .get_name(),
-        )
+        .arg(tool.name())
         .arg("--config")
         .arg(cell_config)
         .arg("--events")
@@ -308,12 +303,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (collisions, tray_count) = twin_outcome(&out.join("twin-events.jsonl"))?;
     let report = DemoSummary {
         scene: scene.display().to_string(),
-        tool: args
-            .tool
-            .to_possible_value()
-            .expect("every tool has a name")
-            .get_name()
-            .to_owned(),
+        tool: args.tool.name(),
         workpieces: world.cubes.len(),
         picks: summary.picks,
         tray_count,

@@ -96,6 +96,15 @@ impl Tool {
             Tool::SuctionCup => EndEffector::Suction,
         }
     }
+
+    /// Its name on the command line.
+    pub(crate) fn name(self) -> String {
+        use clap::ValueEnum;
+        self.to_possible_value()
+            .expect("every tool has a name")
+            .get_name()
+            .to_owned()
+    }
 }
 
 /// The twin's tools at the sizes of the cell's `[gripper]` and `[suction]`,
