@@ -62,7 +62,8 @@ pub struct MatcherArgs {
     #[arg(long, default_value_t = 8.0)]
     pub margin: f64,
     /// Region of interest "x0,y0,x1,y1" in the left rectified image
-    /// (default: whole image; always clipped to x >= dmax - 1).
+    /// (default: whole image; always clipped to x >= dmin, and to
+    /// x >= dmax - 1 with `--paths four-down`).
     #[arg(long, value_parser = parse_roi)]
     pub roi: Option<Roi>,
     /// Worker threads (row bands).
