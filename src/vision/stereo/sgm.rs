@@ -69,12 +69,10 @@ pub struct Workspace {
     /// image order for the one-pass one.
     census_right: Vec<u16>,
     census_tmp: Vec<u16>,
-    /// [`PAD_COST`] on the padding lanes of a disparity vector, else 0.
-    pad: Vec<u16>,
     /// `dp` zeros, then `dp` times [`PAD_COST`]: read from `dp - n`, the
-    /// lanes from `n` on get it ([`cost_row`]'s disparities past the right
-    /// image's edge).
-    off_image: Vec<u16>,
+    /// lanes from `n` on get it ([`cost_row`]: the padding lanes above the
+    /// band, and the disparities past the right image's edge).
+    pad: Vec<u16>,
     cost: Vec<u16>,
     /// Rows x vertical directions x ROI width x padded band: the downward paths.
     down: Vec<u8>,
@@ -111,7 +109,6 @@ impl Workspace {
         let paths = params.paths;
         let (w, dp, rw) = (geometry.width, geometry.padded(), geometry.roi_width());
         let dirs = vertical_dirs(paths).len();
-        let d = geometry.count();
         // Rows of costs and sums the two-pass kernel keeps (the one-pass
         // kernel has its own, in `wave`).
         let group = match paths {
@@ -123,8 +120,7 @@ impl Workspace {
             census_left: vec![0; rows * PLANES * w],
             census_right: vec![0; rows * PLANES * (w + dp)],
             census_tmp: vec![0; PLANES * w],
-            pad: (0..dp).map(|k| if k < d { 0 } else { PAD_COST }).collect(),
-            off_image: (0..2 * dp)
+            pad: (0..2 * dp)
                 .map(|k| if k < dp { 0 } else { PAD_COST })
                 .collect(),
             cost: vec![0; group * rw * dp],
@@ -297,14 +293,13 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
     let left = &ws.census_left[r * PLANES * w..(r + 1) * PLANES * w];
     let right = &ws.census_right[r * PLANES * stride..(r + 1) * PLANES * stride];
     let pad = ws.pad.as_ptr();
-    let off_image = ws.off_image.as_ptr();
     let cost = &mut ws.cost[slot * g.roi_width() * dp..(slot + 1) * g.roi_width() * dp];
     for (i, x) in (g.roi.x0..g.roi.x1).enumerate() {
         // Reversed right row: right code of x - dmin - k sits at
         // w - 1 - x + dmin + k, so the band is one contiguous run.
         let start = w - 1 - x + usize::from(g.band.dmin);
-        // Disparities inside the right image: the lanes from `inside` on
-        // reach past its left edge.
+        // The real disparities: in the band and inside the right image;
+        // the lanes from `inside` on are padding or reach past its left edge.
         let inside = (x + 1 - usize::from(g.band.dmin)).min(d);
         let out = cost[i * dp..(i + 1) * dp].as_mut_ptr();
         // Not `array::map`: see [`steps`].
@@ -315,14 +310,12 @@ unsafe fn cost_row<L: Lanes>(g: &Geometry, ws: &mut Workspace, r: usize, slot: u
         for k in (0..dp / L::N).map(|k| k * L::N) {
             debug_assert!((PLANES - 1) * stride + start + k + L::N <= right.len());
             // SAFETY: start + dp <= stride (the ROI keeps x >= dmin), so
-            // every plane read stays in this row; out and pad hold dp,
-            // off_image 2 dp, and dp - inside + k + N <= 2 dp.
+            // every plane read stays in this row; out holds dp, pad 2 dp,
+            // and dp - inside + k + N <= 2 dp.
             unsafe {
                 let h = L::hamming(&planes, right.as_ptr().add(start + k), stride);
-                let h = if inside < d && k + L::N > inside {
-                    L::adds(h, L::load(off_image.add(dp - inside + k)))
-                } else if k + L::N > d {
-                    L::adds(h, L::load(pad.add(k)))
+                let h = if k + L::N > inside {
+                    L::adds(h, L::load(pad.add(dp - inside + k)))
                 } else {
                     h
                 };
