@@ -9,6 +9,7 @@
 //! that the check and the twin's alarms agree.
 
 use twin::arm::kinematics::{inverse, Pose as ArmPose, ToolBias, Unreachable};
+use twin::arm::motion::jump_top;
 
 use crate::cell::Pose;
 use crate::config::Config;
@@ -58,10 +59,13 @@ impl Reach {
             z: mm(pose.z_um),
             r: mm(pose.r_mdeg),
         };
-        let above = grasp.z + self.clearance_mm;
-        // As the firmware plans a JUMP (and the twin's arm, motion.rs).
-        let higher = self.park_z_mm.max(above);
-        let top = (higher + self.jump_height_mm).min(self.jump_z_limit_mm.max(higher));
+        // As the firmware plans a JUMP from the park pose to the approach.
+        let top = jump_top(
+            self.park_z_mm,
+            grasp.z + self.clearance_mm,
+            self.jump_height_mm,
+            self.jump_z_limit_mm,
+        );
         let steps = ((top - grasp.z) * CHECKS_PER_MM).ceil().max(1.0) as usize;
         (0..=steps).try_for_each(|k| {
             let z = grasp.z + (top - grasp.z) * k as f64 / steps as f64;

@@ -246,8 +246,15 @@ fn limited(j: Joints) -> Result<Joints, Unreachable> {
     kinematics::check_limits(&j).map(|()| j)
 }
 
-/// JUMP: straight up to the jump height (above the higher of the two ends,
-/// never above the z limit), across, straight down.
+/// The z a JUMP between ends at `from_z` and `to_z` lifts to: the jump
+/// height above the higher end, never above the z limit (unless an end
+/// already is).
+pub fn jump_top(from_z: f64, to_z: f64, jump_height: f64, jump_z_limit: f64) -> f64 {
+    let higher = from_z.max(to_z);
+    (higher + jump_height).min(jump_z_limit.max(higher))
+}
+
+/// JUMP: straight up to [`jump_top`], across, straight down.
 fn jump(
     from: Pose,
     to: Pose,
@@ -255,8 +262,7 @@ fn jump(
     bias: &ToolBias,
     params: &PtpParams,
 ) -> Result<Vec<Segment>, Unreachable> {
-    let top =
-        (from.z.max(to.z) + params.jump_height).min(params.jump_z_limit.max(from.z.max(to.z)));
+    let top = jump_top(from.z, to.z, params.jump_height, params.jump_z_limit);
     let lifted = Pose { z: top, ..from };
     let above = Pose { z: top, ..to };
     let up = linear_segment(from, lifted, bias, params)?;
