@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use calib::StereoRig;
 
 use crate::config::{Config, EndEffector, StereoResolution};
-use crate::plan::contacts::{GripperParams, SuctionParams};
+use crate::plan::contacts::{self, GripperParams, SuctionParams};
 use crate::plan::select::{self, NoPick, Pick, Status, Why};
 use crate::plan::{Plan, PlanError, PlanParams, Planner, Row, Tool};
 use crate::vision::corners::GrayView;
@@ -152,7 +152,11 @@ impl PerceptionSettings {
                     ..FuseParams::default()
                 },
                 tool,
-                bin_centre_mm: [bin.centre_mm[0] as f32, bin.centre_mm[1] as f32],
+                bin: contacts::Bin {
+                    centre_mm: bin.centre_mm.map(|v| v as f32),
+                    size_mm: bin.size_mm.map(|v| v as f32),
+                    wall_mm: bin.wall_mm as f32,
+                },
                 edges_mm,
                 edge_tolerance_mm: workpiece.edge_tolerance_mm as f32,
                 ..PlanParams::default()
@@ -422,7 +426,7 @@ impl Perception {
         }
         if changed {
             let params = self.planner.params();
-            self.plan.choice = select::choose(&self.plan.rows, &params.tool, params.bin_centre_mm);
+            self.plan.choice = select::choose(&self.plan.rows, &params.tool, params.bin.centre_mm);
         }
     }
 
@@ -436,7 +440,7 @@ impl Perception {
         let (choice, accepted) = select::choose_accepted(
             &mut self.plan.rows,
             &params.tool,
-            params.bin_centre_mm,
+            params.bin.centre_mm,
             accept,
         );
         self.plan.choice = choice;

@@ -204,7 +204,7 @@ yaw_deg = 60.0
 /// is its own.
 #[test]
 fn a_raised_face_keeps_its_angle_when_its_mask_takes_in_the_cube_below() {
-    let world = pickcell::cli::plan::random_scene(5, 161).unwrap();
+    let world = pickcell::cli::plan::random_scene(5, 161, false).unwrap();
     let config = configured_for(&Config::default(), &world);
     let mut eval = evaluator(&config, &world);
     let result = eval.run(&world, 161).unwrap();

@@ -115,7 +115,10 @@ fn out_of_workspace_and_joint_limit_alarms() {
 }
 
 /// One 10 mm cube on the stage (arm z −60), top face at arm z −50.
-const ONE_CUBE: &str = "[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\n";
+/// One cube in the middle of a bin whose floor spans y -50 to 50 (the
+/// default bin's starts at y 0, where the cube would stand in its wall).
+const ONE_CUBE: &str =
+    "[bin]\ncentre_mm = [200.0, 0.0]\n\n[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\n";
 
 fn suction_pick_at(dx: f32) -> Vec<serde_json::Value> {
     let twin = Twin::start_with_scene(Some(ONE_CUBE), &["--speed", "10", "--tool", "suction-cup"]);
@@ -150,8 +153,7 @@ fn suction_grasp_inside_and_outside_its_tolerance() {
 #[test]
 fn gripper_grasp_aligned_and_misaligned() {
     let grip = |yaw: f32| {
-        let scene =
-            format!("[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\nyaw_deg = {yaw}\n");
+        let scene = format!("{ONE_CUBE}yaw_deg = {yaw}\n");
         let twin = Twin::start_with_scene(Some(&scene), &["--speed", "10"]);
         let mut port = twin.open();
         port.get(Command::QueueStart);

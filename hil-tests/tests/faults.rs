@@ -136,7 +136,7 @@ fn alarm_at_a_given_time() {
 
 #[test]
 fn lose_the_held_workpiece() {
-    let scene = "[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\n";
+    let scene = "[bin]\ncentre_mm = [200.0, 0.0]\n\n[[cube]]\nedge_mm = 10.0\ncentre_mm = [200.0, 0.0, 5.0]\n";
     let twin = Twin::start_with_scene(
         Some(scene),
         // Picked within the first 4 simulated seconds, lost at 8 s up in the air.

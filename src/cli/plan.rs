@@ -164,6 +164,10 @@ pub struct BenchArgs {
     /// 7_000_000 + 1000 * seed + i, apart from the training data's).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Put each generated heap anywhere on the floor (against the walls, in
+    /// the corners) instead of around the bin centre.
+    #[arg(long)]
+    pub anywhere: bool,
     /// Cell configuration; default: the built-in defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -175,13 +179,14 @@ pub struct BenchArgs {
     pub verbose: bool,
 }
 
-/// A generated held-out scene: `i` decides size, count and layers.
-pub fn random_scene(seed: u64, i: u32) -> anyhow::Result<World> {
+/// A generated held-out scene: `i` decides size, count and layers;
+/// `anywhere` puts its heap anywhere on the floor.
+pub fn random_scene(seed: u64, i: u32, anywhere: bool) -> anyhow::Result<World> {
     let edge = if i.is_multiple_of(2) { 10.0 } else { 5.0 };
     let layers = 1 + i % 3;
     let count = layers * 2 + (i / 3) % 5;
     let text = format!(
-        "[generate]\ncount = {count}\nedge_mm = {edge:.1}\nlayers = {layers}\nseed = {}\n",
+        "[generate]\ncount = {count}\nedge_mm = {edge:.1}\nlayers = {layers}\nseed = {}\nanywhere = {anywhere}\n",
         7_000_000 + 1000 * seed + u64::from(i)
     );
     Ok(twin::scene::parse(&text, &format!("random scene {i}"))?)
@@ -716,6 +721,7 @@ fn miss_reason(miss: &Miss) -> &'static str {
         Miss::Misaligned { .. } => "misaligned",
         Miss::TooWide { .. } => "too wide",
         Miss::Blocked { .. } => "jaws blocked by a neighbour",
+        Miss::AgainstWall { .. } => "against a bin wall",
     }
 }
 
@@ -1000,12 +1006,19 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if args.random > 0 {
         let worlds = (0..args.random)
-            .map(|i| Ok((format!("random {i}"), random_scene(args.seed, i)?)))
+            .map(|i| {
+                Ok((
+                    format!("random {i}"),
+                    random_scene(args.seed, i, args.anywhere)?,
+                ))
+            })
             .collect::<anyhow::Result<Vec<_>>>()?;
         sets.push((
             format!(
-                "{} random held-out scenes (seed {})",
-                args.random, args.seed
+                "{} random held-out scenes (seed {}{})",
+                args.random,
+                args.seed,
+                if args.anywhere { ", anywhere" } else { "" }
             ),
             worlds,
         ));

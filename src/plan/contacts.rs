@@ -22,6 +22,10 @@
 //! Suction model. A cup of `cup_diameter_mm` comes straight down onto the
 //! centre of the top face; it touches any other workpiece that reaches
 //! within `clearance_mm` of the cup's cylinder, laterally or from above.
+//!
+//! The bin's walls stand in the way of either tool like a workpiece does
+//! ([`Bin::walls`]): a cube beside a wall is taken by the jaws closing along
+//! it, or not at all.
 
 use std::fmt;
 
@@ -129,10 +133,18 @@ impl Footprint {
     }
 }
 
-/// Another workpiece as an obstacle.
+/// What stands in the way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Thing {
+    /// A workpiece, by its plan row's number.
+    Workpiece(u32),
+    Wall,
+}
+
+/// Another workpiece, or a wall, as an obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obstacle {
-    pub id: u32,
+    pub what: Thing,
     pub centre: [f32; 2],
     pub footprint: Footprint,
     /// Vertical extent `[bottom, top]`, mm above the stage. An obstacle of
@@ -152,6 +164,49 @@ pub struct Target {
     pub edge_mm: f32,
 }
 
+/// The bin as the tools meet it, in the cell frame: its floor (centre and
+/// size, mm) and the height of its walls above the stage (0: none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bin {
+    pub centre_mm: [f32; 2],
+    pub size_mm: [f32; 2],
+    pub wall_mm: f32,
+}
+
+/// How far out from the floor's edge a wall obstacle reaches: further than
+/// any tool does, so that only the wall's inner face matters.
+const WALL_SLAB_MM: f32 = 100.0;
+
+impl Bin {
+    /// The walls as obstacles: a slab from each edge of the floor outwards,
+    /// from below the stage up to the rim. None when the walls have no
+    /// height.
+    pub fn walls(&self) -> impl Iterator<Item = Obstacle> + '_ {
+        let [cx, cy] = self.centre_mm;
+        let [hx, hy] = self.size_mm.map(|s| s / 2.0);
+        let d = WALL_SLAB_MM / 2.0;
+        let slabs = [
+            ([cx + hx + d, cy], [d, hy + 2.0 * d]),
+            ([cx - hx - d, cy], [d, hy + 2.0 * d]),
+            ([cx, cy + hy + d], [hx + 2.0 * d, d]),
+            ([cx, cy - hy - d], [hx + 2.0 * d, d]),
+        ];
+        let walled = self.wall_mm > 0.0;
+        slabs
+            .into_iter()
+            .filter(move |_| walled)
+            .map(|(centre, half)| Obstacle {
+                what: Thing::Wall,
+                centre,
+                footprint: Footprint::Rect {
+                    half,
+                    angle_deg: 0.0,
+                },
+                z: [f32::NEG_INFINITY, self.wall_mm],
+            })
+    }
+}
+
 /// Up to this many touched workpieces are named; more are counted.
 pub const MAX_NAMED: usize = 16;
 
@@ -160,22 +215,26 @@ pub const MAX_NAMED: usize = 16;
 pub struct Touched {
     ids: heapless::Vec<u32, MAX_NAMED>,
     unnamed: usize,
+    wall: bool,
 }
 
 impl Touched {
-    /// Adds `id` once: a workpiece can stand in the way as its face and as
-    /// its mask.
-    pub(crate) fn add(&mut self, id: u32) {
-        if self.ids.contains(&id) {
-            return;
-        }
-        if self.ids.push(id).is_err() {
-            self.unnamed += 1;
+    /// Adds `thing` once: a workpiece can stand in the way as its face and
+    /// as its mask, and two walls meet at a corner.
+    pub(crate) fn add(&mut self, thing: Thing) {
+        match thing {
+            Thing::Wall => self.wall = true,
+            Thing::Workpiece(id) if self.ids.contains(&id) => {}
+            Thing::Workpiece(id) => {
+                if self.ids.push(id).is_err() {
+                    self.unnamed += 1;
+                }
+            }
         }
     }
 
     pub fn is_empty(&self) -> bool {
-        self.ids.is_empty()
+        self.ids.is_empty() && !self.wall
     }
 
     pub fn ids(&self) -> &[u32] {
@@ -191,6 +250,9 @@ impl fmt::Display for Touched {
         if self.unnamed > 0 {
             write!(f, ",+{}", self.unnamed)?;
         }
+        if self.wall {
+            write!(f, "{}wall", if self.ids.is_empty() { "" } else { "," })?;
+        }
         Ok(())
     }
 }
@@ -198,8 +260,9 @@ impl fmt::Display for Touched {
 /// The contacts of one target, in the reference notation: `no` (free),
 /// `c:3` (the grasp the jaws turn clockwise to would touch 3), `cc:5` (the
 /// counter-clockwise one would touch 5), `c:4 or cc:0` (both ways touch: not picked now). Several
-/// workpieces are comma separated (`c:2,7`). The suction cup does not turn:
-/// `s:3` means the cup would touch 3.
+/// workpieces are comma separated (`c:2,7`), a bin wall is `wall`
+/// (`c:2,wall`). The suction cup does not turn: `s:3` means the cup would
+/// touch 3.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Contacts {
     Gripper { cw: Touched, ccw: Touched },
@@ -342,7 +405,7 @@ pub fn gripper_contacts(g: &GripperParams, target: &Target, obstacles: &[Obstacl
         for o in obstacles {
             let overlaps_z = o.z[1] > jaw_z[0] && o.z[0] < jaw_z[1];
             if overlaps_z && space.iter().any(|jaw| touches(jaw, o)) {
-                touched.add(o.id);
+                touched.add(o.what);
             }
         }
         touched
@@ -379,7 +442,7 @@ pub fn suction_contacts(s: &SuctionParams, target: &Target, obstacles: &[Obstacl
             }
         };
         if above && near {
-            touched.add(o.id);
+            touched.add(o.what);
         }
     }
     Contacts::Suction { touched }
@@ -391,7 +454,7 @@ mod tests {
 
     fn cube(id: u32, x: f32, y: f32, top: f32, angle_deg: f32) -> Obstacle {
         Obstacle {
-            id,
+            what: Thing::Workpiece(id),
             centre: [x, y],
             footprint: Footprint::square(10.0, angle_deg),
             z: [top - 10.0, top],
@@ -411,7 +474,7 @@ mod tests {
     fn notation() {
         let t = |ids: &[u32]| {
             let mut t = Touched::default();
-            ids.iter().for_each(|&i| t.add(i));
+            ids.iter().for_each(|&i| t.add(Thing::Workpiece(i)));
             t
         };
         let g = |cw: &[u32], ccw: &[u32]| {
@@ -431,6 +494,58 @@ mod tests {
         let s = Contacts::Suction { touched: t(&[3]) };
         assert_eq!(s.to_string(), "s:3");
         assert_eq!(s.free_ways(), 0);
+        let mut walled = t(&[2]);
+        walled.add(Thing::Wall);
+        walled.add(Thing::Wall);
+        assert_eq!(
+            Contacts::Gripper {
+                cw: walled,
+                ccw: t(&[])
+            }
+            .to_string(),
+            "c:2,wall"
+        );
+    }
+
+    /// A cube 4 mm off the wall at x = 60 (a floor from -60 to 60): the
+    /// jaws closing across the wall reach into it, those closing along it
+    /// do not. In a corner both do. The cup on the face's centre clears it.
+    #[test]
+    fn a_wall_beside_the_cube_blocks_the_jaws_that_close_across_it() {
+        let bin = Bin {
+            centre_mm: [0.0, 0.0],
+            size_mm: [120.0, 120.0],
+            wall_mm: 20.0,
+        };
+        let walls: Vec<Obstacle> = bin.walls().collect();
+        // From 45 deg the jaws turn clockwise to close along x, across the
+        // wall, and counter-clockwise to close along y.
+        let g = GripperParams {
+            jaw_angle_deg: 45.0,
+            ..GripperParams::default()
+        };
+        let beside = Target {
+            centre: [51.0, 0.0],
+            ..target(0.0)
+        };
+        let c = gripper_contacts(&g, &beside, &walls);
+        assert_eq!(c.to_string(), "c:wall");
+        assert_eq!(c.free_ways(), 1);
+        let corner = Target {
+            centre: [51.0, 51.0],
+            ..target(0.0)
+        };
+        assert_eq!(
+            gripper_contacts(&g, &corner, &walls).to_string(),
+            "c:wall or cc:wall"
+        );
+        let s = SuctionParams::default();
+        assert_eq!(suction_contacts(&s, &corner, &walls).to_string(), "no");
+        let flat = Bin {
+            wall_mm: 0.0,
+            ..bin
+        };
+        assert_eq!(flat.walls().count(), 0);
     }
 
     #[test]
@@ -519,7 +634,7 @@ mod tests {
             let r = 12.5f32;
             let (s, c) = deg.to_radians().sin_cos();
             Obstacle {
-                id,
+                what: Thing::Workpiece(id),
                 centre: [r * c, r * s],
                 footprint: Footprint::Disc { radius: 1.0 },
                 z: [0.0, 10.0],
@@ -577,7 +692,7 @@ mod tests {
         assert_eq!(suction_contacts(&s, &t, &over).to_string(), "s:2");
         // Unknown height and position close by: assumed in the way.
         let unknown = [Obstacle {
-            id: 7,
+            what: Thing::Workpiece(7),
             centre: [3.0, 3.0],
             footprint: Footprint::Disc { radius: 3.0 },
             z: [f32::NEG_INFINITY, f32::INFINITY],

@@ -20,7 +20,9 @@ use crate::vision::fuse::{
 };
 use crate::vision::instance::{CubeClass, Instance, Mask};
 use crate::vision::layers::{classify_edge, layer_of};
-use contacts::{ContactError, Contacts, Footprint, GripperParams, Obstacle, SuctionParams, Target};
+use contacts::{
+    ContactError, Contacts, Footprint, GripperParams, Obstacle, SuctionParams, Target, Thing,
+};
 use select::{Choice, Status};
 
 /// The end effector in use.
@@ -47,8 +49,9 @@ pub struct PlanParams {
     pub harris: HarrisParams,
     pub angle: AngleParams,
     pub tool: Tool,
-    /// Tie-break reference point: the bin centre in the cell frame, mm.
-    pub bin_centre_mm: [f32; 2],
+    /// The bin: its walls are obstacles, and its centre is the tie-break's
+    /// reference point.
+    pub bin: contacts::Bin,
     /// The workpiece edges the cell is configured for, mm
     /// ([`classify_edge`]); empty: the segmenter's class decides.
     pub edges_mm: Vec<f32>,
@@ -63,7 +66,12 @@ impl Default for PlanParams {
             harris: HarrisParams::default(),
             angle: AngleParams::default(),
             tool: Tool::Gripper(GripperParams::default()),
-            bin_centre_mm: [200.0, 0.0],
+            // No walls: a bare stage.
+            bin: contacts::Bin {
+                centre_mm: [200.0, 0.0],
+                size_mm: [120.0, 100.0],
+                wall_mm: 0.0,
+            },
             edges_mm: Vec::new(),
             edge_tolerance_mm: 1.5,
         }
@@ -341,7 +349,7 @@ impl Planner {
         for row in &mut plan.rows {
             row.status = select::status(row, &self.params.tool);
         }
-        plan.choice = select::choose(&plan.rows, &self.params.tool, self.params.bin_centre_mm);
+        plan.choice = select::choose(&plan.rows, &self.params.tool, self.params.bin.centre_mm);
         Ok(())
     }
 
@@ -391,6 +399,7 @@ impl Planner {
                 &mut self.obstacles,
             );
         }
+        self.obstacles.extend(self.params.bin.walls());
         let target = |angle_deg| Target {
             centre: face.centre_mm,
             z_mm: face.z_mm,
@@ -443,7 +452,7 @@ fn obstacles(
     let (face, disp16) = match row.face() {
         Some(face) => (
             Obstacle {
-                id: row.no,
+                what: Thing::Workpiece(row.no),
                 centre: face.centre_mm,
                 footprint,
                 z: [face.z_mm - edge, face.z_mm],
@@ -461,7 +470,7 @@ fn obstacles(
             let top = occluded_top(&inst.mask, target_mask, target.centre_disp16, map)
                 .unwrap_or(f32::INFINITY);
             let face = Obstacle {
-                id: row.no,
+                what: Thing::Workpiece(row.no),
                 centre: [p[0], p[1]],
                 footprint,
                 z: [f32::NEG_INFINITY, top],
@@ -480,7 +489,7 @@ fn obstacles(
     if let Some((centre, mut half)) = mask_cover(&inst.mask, angle_deg, disp16, map) {
         half = half.map(|h| h.max(reach - h));
         out.push(Obstacle {
-            id: row.no,
+            what: Thing::Workpiece(row.no),
             centre,
             footprint: Footprint::Rect { half, angle_deg },
             z: [f32::NEG_INFINITY, face.z[1]],

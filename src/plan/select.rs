@@ -399,7 +399,7 @@ pub fn choose_accepted<T>(
 pub(crate) mod tests {
     use super::*;
     use crate::plan::centre::Visible;
-    use crate::plan::contacts::{GripperParams, SuctionParams, Touched};
+    use crate::plan::contacts::{GripperParams, SuctionParams, Thing, Touched};
     use crate::vision::angle::AngleFailure;
     use crate::vision::fuse::{FaceDepth, FusedFace};
     use crate::vision::instance::CubeClass;
@@ -419,7 +419,7 @@ pub(crate) mod tests {
         let touched = |s: &str| {
             let mut t = Touched::default();
             for id in s.split(',').filter(|s| !s.is_empty()) {
-                t.add(id.parse().unwrap());
+                t.add(Thing::Workpiece(id.parse().unwrap()));
             }
             t
         };

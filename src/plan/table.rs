@@ -159,7 +159,7 @@ pub fn write_json_lines(plan: &Plan, out: &mut impl std::io::Write) -> std::io::
 mod tests {
     use super::*;
     use crate::plan::centre::Visible;
-    use crate::plan::contacts::{Contacts, Touched};
+    use crate::plan::contacts::{Contacts, Thing, Touched};
     use crate::plan::select::{NoPick, Pick};
     use crate::vision::angle::EdgeAngle;
     use crate::vision::fuse::{DepthFlag, FaceDepth, FusedFace};
@@ -178,9 +178,9 @@ mod tests {
             })
         };
         let mut ccw = Touched::default();
-        ccw.add(5);
+        ccw.add(Thing::Workpiece(5));
         let mut blocked = Touched::default();
-        blocked.add(4);
+        blocked.add(Thing::Workpiece(4));
         let whole = Visible {
             lengths_mm: [10.0; 2],
             mask_mm2: 100.0,

@@ -407,6 +407,7 @@ fn random_world(rng: &mut ChaCha8Rng) -> World {
             } else {
                 rng.random_range(0.0..0.01)
             },
+            anywhere: false,
         };
         match generate(&spec, &bin, &[]) {
             Ok(cubes) => break cubes,

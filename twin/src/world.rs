@@ -84,6 +84,24 @@ impl Default for Bin {
     }
 }
 
+/// How far out from its inner face a wall is solid to the simulated tools:
+/// at least as thick as any wall the renderer draws (3 mm by default, 2 to
+/// 5 mm in datasets), so that a tool seen in a wall is in it.
+pub const WALL_SOLID_MM: f64 = 5.0;
+
+impl Bin {
+    /// Whether `p` lies inside a wall, deeper than `margin`: below the rim,
+    /// beyond the floor's edge and within [`WALL_SOLID_MM`] of it.
+    pub fn in_wall(&self, p: &Point3<f64>, margin: f64) -> bool {
+        let out = |k: usize| (p[k] - self.centre_mm[k]).abs() - self.size_mm[k] / 2.0;
+        let (dx, dy) = (out(0), out(1));
+        p.z < self.wall_mm - margin
+            && dx.max(dy) > margin
+            && dx < WALL_SOLID_MM
+            && dy < WALL_SOLID_MM
+    }
+}
+
 /// The place tray the arm drops finished picks into.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tray {

@@ -1,5 +1,5 @@
 //! Collisions: the tool (cup or jaws) meeting a workpiece it is not holding,
-//! including pressing down into the stack.
+//! including pressing down into the stack, or a bin wall.
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
@@ -22,6 +22,17 @@ pub fn touching(
         .filter(|c| tool_points(tool, kind, jaw_gap, g).any(|p| inside(c, &p, g.contact_mm)))
         .map(|c| c.id)
         .collect()
+}
+
+/// Whether the tool at `tool` presses into a bin wall.
+pub fn meets_wall(
+    world: &World,
+    tool: &Isometry3<f64>,
+    kind: ToolKind,
+    jaw_gap: f64,
+    g: &ToolGeometry,
+) -> bool {
+    tool_points(tool, kind, jaw_gap, g).any(|p| world.bin.in_wall(&p, g.contact_mm))
 }
 
 fn tool_points<'a>(

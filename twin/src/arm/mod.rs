@@ -86,11 +86,12 @@ pub enum ArmEvent {
         #[serde(flatten)]
         miss: Miss,
     },
-    /// The tool met workpieces it does not hold.
+    /// The tool met workpieces it does not hold, or a bin wall.
     Collision {
         tool: ToolKind,
         ids: Vec<u32>,
         pushed: Vec<u32>,
+        wall: bool,
     },
     Alarm {
         code: u8,
@@ -142,6 +143,8 @@ pub struct Arm {
     gripper: EndEffectorState,
     held: Option<Held>,
     touching: Vec<u32>,
+    /// Whether the tool was in a bin wall at the last physics step.
+    in_wall: bool,
     stalled: Option<usize>,
     name: DeviceString,
     events: Vec<(f64, ArmEvent)>,
@@ -172,6 +175,7 @@ impl Arm {
             },
             held: None,
             touching: Vec::new(),
+            in_wall: false,
             stalled: None,
             name: DeviceString::try_from("Dobot Magician").unwrap_or_default(),
             events: Vec::new(),
@@ -627,7 +631,10 @@ impl Arm {
             .copied()
             .filter(|id| !self.touching.contains(id))
             .collect();
-        if !new.is_empty() {
+        let in_wall = collision::meets_wall(world, &frame, self.config.tool, jaw_gap, &g);
+        let wall = in_wall && !self.in_wall;
+        self.in_wall = in_wall;
+        if !new.is_empty() || wall {
             let mut pushed = Vec::new();
             if g.push_aside {
                 for &id in &new {
@@ -641,6 +648,7 @@ impl Arm {
                 tool: self.config.tool,
                 ids: new,
                 pushed,
+                wall,
             });
         }
         self.touching = now;

@@ -9,11 +9,15 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use super::*;
 use crate::world::{Bin, Cube, Place, Tray, World};
 
-/// Stage plane at arm z = −50; 10 mm cubes.
+/// Stage plane at arm z = −50; 10 mm cubes; the bin's floor spans x 140 to
+/// 260 and y −50 to 50.
 fn world(cubes: &[(u32, [f64; 2], f64)]) -> World {
     World {
         stage_z_mm: -50.0,
-        bin: Bin::default(),
+        bin: Bin {
+            centre_mm: [200.0, 0.0],
+            ..Bin::default()
+        },
         tray: Tray::default(),
         cubes: cubes
             .iter()
@@ -428,6 +432,43 @@ fn gripper_jaws_blocked_by_a_neighbour() {
     assert!(
         events.iter().any(|e| matches!(e, ArmEvent::Missed { miss: tool::Miss::Blocked { id: 1, by }, .. } if by == &vec![2])),
         "{events:?}"
+    );
+}
+
+#[test]
+fn jaws_beside_a_wall_hit_it_and_take_nothing() {
+    // Cube 1's side lies 4 mm from the wall at x = 260: the open jaw (4 mm
+    // thick, 5 mm out from the side) comes down into the wall.
+    let mut w = world(&[(1, [251.0, 0.0], 0.0)]);
+    let mut a = arm(ToolKind::Gripper);
+    send(&mut a, &mut w, Command::QueueStart);
+    queue(&mut a, &mut w, movl(251.0, 0.0, -20.0, 0.0));
+    queue(&mut a, &mut w, movl(251.0, 0.0, -47.0, 0.0));
+    let close = queue(&mut a, &mut w, gripper(true));
+    run_until(&mut a, &mut w, close);
+    let events = events(&mut a);
+    assert_eq!(a.held(), None, "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, ArmEvent::Collision { ids, wall: true, .. } if ids.is_empty())),
+        "{events:?}"
+    );
+    assert!(
+        events.iter().any(|e| matches!(
+            e,
+            ArmEvent::Missed {
+                miss: tool::Miss::AgainstWall { id: 1 },
+                ..
+            }
+        )),
+        "{events:?}"
+    );
+    // Turned a quarter, the jaws close along the wall and take it.
+    let frame = tool::tool_frame(251.0, 0.0, 3.0, 90.0);
+    assert_eq!(
+        tool::gripper_pick(&w, &frame, &ToolGeometry::default()),
+        Ok(1)
     );
 }
 

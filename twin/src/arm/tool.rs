@@ -97,6 +97,10 @@ pub enum Miss {
         id: u32,
         by: Vec<u32>,
     },
+    /// The tool would press into a bin wall taking workpiece `id`.
+    AgainstWall {
+        id: u32,
+    },
 }
 
 /// The workpiece the suction cup takes at `tool`, or why it takes none.
@@ -122,6 +126,8 @@ pub fn suction_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
                 id: cube.id,
                 tilt_deg: tilt,
             });
+        } else if cup_points(tool, g).any(|p| world.bin.in_wall(&p, g.contact_mm)) {
+            return Err(Miss::AgainstWall { id: cube.id });
         } else {
             return Ok(cube.id);
         }
@@ -191,8 +197,10 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
     }
     // The jaws sweep from open to the faces; anything in that space blocks.
     let mut by: Vec<u32> = Vec::new();
+    let mut wall = false;
     for step in 0..=4 {
         let gap = g.jaw_open_mm + (width - g.jaw_open_mm) * step as f64 / 4.0;
+        wall |= jaw_points(tool, gap, g).any(|p| world.bin.in_wall(&p, g.contact_mm));
         for other in world.in_bin().filter(|o| o.id != cube.id) {
             if !by.contains(&other.id)
                 && jaw_points(tool, gap, g).any(|p| inside(other, &p, g.contact_mm))
@@ -201,10 +209,12 @@ pub fn gripper_pick(world: &World, tool: &Isometry3<f64>, g: &ToolGeometry) -> R
             }
         }
     }
-    if by.is_empty() {
-        Ok(cube.id)
-    } else {
+    if !by.is_empty() {
         Err(Miss::Blocked { id: cube.id, by })
+    } else if wall {
+        Err(Miss::AgainstWall { id: cube.id })
+    } else {
+        Ok(cube.id)
     }
 }
 

@@ -1,6 +1,7 @@
 //! Random but physically plausible stacks of cubes, deterministic per seed.
 //!
-//! Layer 1 is a cluster of cubes on the stage near the bin centre. A cube of
+//! Layer 1 is a cluster of cubes on the stage near the bin centre (or, with
+//! `anywhere`, near a random point of the floor). A cube of
 //! a higher layer is dropped near a cube of the layer below and settles as a
 //! rigid block would: it comes to rest on the support points under its
 //! footprint at the pose that puts its centre lowest. Full support leaves it
@@ -28,6 +29,10 @@ pub struct GenerateSpec {
     pub colour: Option<String>,
     #[serde(default)]
     pub size_error: f64,
+    /// Layer 1 clusters around a point drawn anywhere on the floor, not
+    /// around the bin centre: heaps against the walls and in the corners.
+    #[serde(default)]
+    pub anywhere: bool,
 }
 
 /// Steepest settled tilt accepted, degrees: steeper and the block would slide.
@@ -53,6 +58,16 @@ pub fn generate(spec: &GenerateSpec, bin: &Bin, existing: &[Cube]) -> Result<Vec
         None => DEFAULT_COLOUR,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+    let heap_centre = if spec.anywhere {
+        let [cx, cy] = bin.centre_mm;
+        let [hx, hy] = bin.size_mm.map(|s| s / 2.0);
+        [
+            cx + rng.random_range(-hx..hx),
+            cy + rng.random_range(-hy..hy),
+        ]
+    } else {
+        bin.centre_mm
+    };
     let mut placed: Vec<Cube> = existing.to_vec();
     let mut made = Vec::new();
     for (layer_index, n) in layer_counts(spec.count, spec.layers)
@@ -68,7 +83,7 @@ pub fn generate(spec: &GenerateSpec, bin: &Bin, existing: &[Cube]) -> Result<Vec
                     let cube = Cube {
                         id,
                         size_mm: size,
-                        pose: drop_pose(&mut rng, spec, bin, &placed, target_layer, &size)?,
+                        pose: drop_pose(&mut rng, spec, heap_centre, &placed, target_layer, &size)?,
                         colour,
                         defects: Vec::new(),
                         place: Place::Bin,
@@ -105,7 +120,7 @@ fn layer_counts(count: u32, layers: u32) -> Vec<u32> {
 fn drop_pose(
     rng: &mut ChaCha8Rng,
     spec: &GenerateSpec,
-    bin: &Bin,
+    heap_centre: [f64; 2],
     placed: &[Cube],
     target_layer: u32,
     size: &Vector3<f64>,
@@ -113,10 +128,10 @@ fn drop_pose(
     let edge = spec.edge_mm;
     let yaw = rng.random_range(0.0..std::f64::consts::FRAC_PI_2);
     let (x, y) = if target_layer == 1 {
-        // A heap, not a scatter: cubes cluster around the bin centre.
+        // A heap, not a scatter: cubes cluster around one point.
         let n_first = layer_counts(spec.count, spec.layers)[0] as f64;
         let radius = edge * (0.8 + 0.8 * n_first.sqrt());
-        let [cx, cy] = bin.centre_mm;
+        let [cx, cy] = heap_centre;
         (
             cx + rng.random_range(-radius..radius),
             cy + rng.random_range(-radius..radius),
@@ -279,6 +294,7 @@ mod tests {
             seed,
             colour: None,
             size_error: 0.0,
+            anywhere: false,
         }
     }
 
@@ -301,6 +317,31 @@ mod tests {
                 generate(&spec(10, 3, seed), &Bin::default(), &[]).unwrap()
             );
         }
+    }
+
+    /// Heaps anywhere reach the walls, which heaps around the centre of the
+    /// 120 x 100 mm floor never come near.
+    #[test]
+    fn heaps_anywhere_reach_the_walls() {
+        let bin = Bin::default();
+        let nearest_wall = |anywhere| {
+            (0..20)
+                .flat_map(|seed| {
+                    let spec = GenerateSpec {
+                        anywhere,
+                        ..spec(6, 2, seed)
+                    };
+                    generate(&spec, &bin, &[]).unwrap()
+                })
+                .map(|c| {
+                    let p = c.centre();
+                    let gap = |k: usize| bin.size_mm[k] / 2.0 - (p[k] - bin.centre_mm[k]).abs();
+                    gap(0).min(gap(1))
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(nearest_wall(false) > 15.0, "{}", nearest_wall(false));
+        assert!(nearest_wall(true) < 8.0, "{}", nearest_wall(true));
     }
 
     #[test]

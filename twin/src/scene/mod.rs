@@ -20,6 +20,7 @@
 //! edge_mm = 10.0
 //! layers = 3
 //! seed = 7
+//! anywhere = false              # true: the heap stands anywhere on the floor
 //! ```
 //!
 //! Cube ids are 1, 2, ... in file order, generated cubes last, so that an id
