@@ -17,6 +17,7 @@ use crate::vision::angle::{self, AngleFailure, AngleParams, AngleScratch, EdgeAn
 use crate::vision::corners::{self, Corner, CornerError, GrayView, Harris, HarrisParams};
 use crate::vision::fuse::{
     DepthFlag, DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
+    HIGHER_INSIDE_SHARE,
 };
 use crate::vision::instance::{CubeClass, Instance, Mask};
 use crate::vision::layers::{classify_edge, layer_of};
@@ -235,10 +236,20 @@ impl Planner {
         for (inst, corners) in instances.iter().zip(&self.per_instance) {
             let mut depth = self.fuser.fuse(inst, disparity, map)?;
             if let FaceDepth::Fused(face) = depth {
+                // The next layer begins half an edge higher.
+                let (at_height, higher) = self.fuser.inside_at_and_above(face.z_mm, least_mm);
                 if face.z_mm < least_mm {
                     depth = FaceDepth::Flagged(DepthFlag::BelowTopFaces {
                         z_mm: face.z_mm,
                         min_mm: least_mm,
+                    });
+                } else if higher >= self.params.fuse.min_valid_pixels
+                    && higher as f32 >= HIGHER_INSIDE_SHARE * at_height as f32
+                {
+                    depth = FaceDepth::Flagged(DepthFlag::HigherInside {
+                        z_mm: face.z_mm,
+                        higher,
+                        at_height,
                     });
                 }
             }
@@ -663,6 +674,51 @@ pub(crate) mod tests {
             )
             .unwrap();
         plan
+    }
+
+    /// A mask the segmenter merged over a layer-1 face and the layer-2 face
+    /// beside it has depths at both heights well inside its border: it is
+    /// flagged, not given the larger face's height. The layer-1 face's own
+    /// mask is not.
+    #[test]
+    fn a_mask_over_faces_of_two_layers_is_flagged() {
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        let squares = [
+            (600.0, 500.0, 48.0, 0.0, 10.0),
+            (650.0, 500.0, 36.0, 0.0, 20.0),
+        ];
+        let (image, disp, mut instances) = scene(&squares);
+        let alone = plan_of(&image, &disp, &instances, params.clone());
+        assert_eq!(alone.rows[0].layer, Some(1));
+        assert_eq!(alone.rows[1].layer, Some(2));
+        let upper = instances.pop().unwrap().mask;
+        let lower = instances[0].mask.clone();
+        let (a, b) = (lower.bbox(), upper.bbox());
+        let bbox = BBox {
+            x0: a.x0.min(b.x0),
+            y0: a.y0.min(b.y0),
+            x1: a.x1.max(b.x1),
+            y1: a.y1.max(b.y1),
+        };
+        instances[0].mask =
+            Mask::from_fn(bbox, |x, y| lower.contains(x, y) || upper.contains(x, y));
+        let merged = plan_of(&image, &disp, &instances, params);
+        let FaceDepth::Flagged(DepthFlag::HigherInside {
+            z_mm,
+            higher,
+            at_height,
+        }) = merged.rows[0].depth
+        else {
+            panic!("{:?}", merged.rows[0].depth);
+        };
+        assert!((z_mm - 10.0).abs() < 0.3, "{z_mm}");
+        assert!(
+            higher > at_height / 4 && higher < at_height,
+            "{higher} {at_height}"
+        );
     }
 
     /// A mask the segmenter merged over two 10 mm faces side by side at

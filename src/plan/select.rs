@@ -100,6 +100,14 @@ impl fmt::Display for Why {
                 f,
                 "not the face's depth: {z_mm:.1} mm, between layers, tilted {tilt_deg:.0} deg (limit {limit_deg:.0}), on a face that nothing higher cuts short"
             ),
+            Why::NoDepth(DepthFlag::HigherInside {
+                z_mm,
+                higher,
+                at_height,
+            }) => write!(
+                f,
+                "two heights: {at_height} depths inside the mask at {z_mm:.1} mm, {higher} a layer or more higher"
+            ),
             Why::NoDepth(DepthFlag::OnNeighboursFace { no }) => {
                 write!(f, "not the face's depth: its depths lie on {no}")
             }

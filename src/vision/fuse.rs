@@ -216,7 +216,23 @@ pub enum DepthFlag {
         tilt_deg: f32,
         limit_deg: f32,
     },
+    /// Besides the face's height, the mask holds a surface at least half an
+    /// edge higher over `higher` of its depths inside its border, at least
+    /// [`HIGHER_INSIDE_SHARE`] of the `at_height` there: the mask covers a
+    /// face of the next layer too (two faces merged by the segmenter), so
+    /// `z_mm` is one of two heights (set by the plan, which knows the edge).
+    HigherInside {
+        z_mm: f32,
+        higher: usize,
+        at_height: usize,
+    },
 }
+
+/// Share of a mask's depths inside its border, relative to those at the
+/// face's height, that a higher surface must hold to make the mask's height
+/// ambiguous ([`DepthFlag::HigherInside`]). Where a mask spills onto a
+/// higher neighbour, its border takes most of the spill.
+pub const HIGHER_INSIDE_SHARE: f32 = 0.25;
 
 /// Outcome of fusing one instance.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -469,6 +485,22 @@ impl Fuser {
             mask_pixels,
             confidence,
         }))
+    }
+
+    /// For the last fused instance: its depths further inside its mask than
+    /// the border margin that lie within half a bin of `z_mm`, and those at
+    /// least `rise_mm` higher.
+    pub fn inside_at_and_above(&self, z_mm: f32, rise_mm: f32) -> (usize, usize) {
+        let half = self.params.bin_width_mm / 2.0;
+        self.samples
+            .iter()
+            .filter(|s| s.inside)
+            .fold((0, 0), |(at, above), s| {
+                (
+                    at + usize::from((s.p[2] - z_mm).abs() <= half),
+                    above + usize::from(s.p[2] >= z_mm + rise_mm),
+                )
+            })
     }
 
     /// The mode: the fullest bin of a histogram anchored at z = 0 (so bins
