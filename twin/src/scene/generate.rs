@@ -59,11 +59,15 @@ pub fn generate(spec: &GenerateSpec, bin: &Bin, existing: &[Cube]) -> Result<Vec
     };
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let heap_centre = if spec.anywhere {
+        // Far enough from the walls that at least half of the heap's drop
+        // square lies on the floor along each axis: in a corner, a heap of
+        // the generated sizes finds room for its cubes.
         let [cx, cy] = bin.centre_mm;
-        let [hx, hy] = bin.size_mm.map(|s| s / 2.0);
+        let inset = heap_radius(spec) / 2.0;
+        let [hx, hy] = bin.size_mm.map(|s| (s / 2.0 - inset).max(0.0));
         [
-            cx + rng.random_range(-hx..hx),
-            cy + rng.random_range(-hy..hy),
+            cx + rng.random_range(-hx..=hx),
+            cy + rng.random_range(-hy..=hy),
         ]
     } else {
         bin.centre_mm
@@ -116,6 +120,12 @@ fn layer_counts(count: u32, layers: u32) -> Vec<u32> {
     counts
 }
 
+/// Half the side of the square that layer 1's cubes are dropped in.
+fn heap_radius(spec: &GenerateSpec) -> f64 {
+    let n_first = layer_counts(spec.count, spec.layers)[0] as f64;
+    spec.edge_mm * (0.8 + 0.8 * n_first.sqrt())
+}
+
 /// A random drop position and the pose the cube settles into there.
 fn drop_pose(
     rng: &mut ChaCha8Rng,
@@ -129,8 +139,7 @@ fn drop_pose(
     let yaw = rng.random_range(0.0..std::f64::consts::FRAC_PI_2);
     let (x, y) = if target_layer == 1 {
         // A heap, not a scatter: cubes cluster around one point.
-        let n_first = layer_counts(spec.count, spec.layers)[0] as f64;
-        let radius = edge * (0.8 + 0.8 * n_first.sqrt());
+        let radius = heap_radius(spec);
         let [cx, cy] = heap_centre;
         (
             cx + rng.random_range(-radius..radius),
