@@ -200,8 +200,6 @@ pub struct Workpiece {
     /// Verify: a workpiece seen again within this distance of the picked
     /// one means the grasp failed.
     pub position_tolerance_mm: f64,
-    /// z of the stage (the bin floor) in the cell frame; plan z is above it.
-    pub stage_z_mm: f64,
 }
 
 impl Default for Workpiece {
@@ -211,7 +209,6 @@ impl Default for Workpiece {
             other_edges_mm: Vec::new(),
             edge_tolerance_mm: 1.5,
             position_tolerance_mm: 3.0,
-            stage_z_mm: -60.0,
         }
     }
 }

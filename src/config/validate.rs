@@ -143,7 +143,6 @@ pub fn check(c: &Config) -> Result<(), Invalid> {
         0.1,
         w.edge_mm,
     )?;
-    range("workpiece.stage_z_mm", w.stage_z_mm, Z_MM.0, Z_MM.1)?;
     check_other_edges(w)?;
     let (smallest, largest) = w
         .edges_mm()
