@@ -164,13 +164,16 @@ impl Planner {
         Ok(Self {
             fuser: Fuser::new(params.fuse.clone())?,
             harris: Harris::new(params.harris)?,
+            spill: spill::SpillCheck::new(
+                params.fuse.border_margin_px[0],
+                params.tool.max_tilt_deg(),
+            ),
             params,
             candidates: Vec::new(),
             per_instance: Vec::new(),
             scratch: AngleScratch::default(),
             face_mask: Mask::new(),
             obstacles: Vec::new(),
-            spill: spill::SpillCheck::default(),
             spilled: Vec::new(),
         })
     }
@@ -339,11 +342,10 @@ impl Planner {
         // Decided on every row before any is changed, so that the order of
         // the rows does not matter.
         self.spilled.clear();
-        let smear_px = self.params.fuse.border_margin_px[0];
         for i in 0..plan.rows.len() {
             let owner = self
                 .spill
-                .owner_of_depths(&plan.rows, instances, i, smear_px, disparity, map);
+                .owner_of_depths(&plan.rows, instances, i, disparity, map);
             self.spilled.extend(owner.map(|s| (i, s)));
         }
         for &(i, s) in &self.spilled {
@@ -674,6 +676,44 @@ pub(crate) mod tests {
             )
             .unwrap();
         plan
+    }
+
+    /// A face left of a taller neighbour, in the band the right camera does
+    /// not see past it, with depths at the neighbour's height: tilted past
+    /// the tool's limit, those depths are taken for the neighbour's (the
+    /// matcher carried them over); level, it is a face of that layer.
+    #[test]
+    fn tilted_depths_in_a_taller_neighbours_band_are_the_neighbours() {
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        // The neighbour's band at 30 mm is 83 px wide (DownCamera); the
+        // face ends 26 px (6 mm) left of it, off its square.
+        let squares = [
+            (585.0, 500.0, 30.0, 0.0, 29.8),
+            (650.0, 500.0, 48.0, 0.0, 30.0),
+        ];
+        let (image, disp, instances) = scene(&squares);
+        let mut plan = plan_of(&image, &disp, &instances, params);
+        assert_eq!(plan.rows[0].layer, Some(3), "{:?}", plan.rows[0].depth);
+        let view = DisparityView::new(1280, 1024, &disp).unwrap();
+        let cam = DownCamera::standard();
+        let mut check = spill::SpillCheck::new(8, 15.0);
+        let mut owner = |rows: &[Row]| check.owner_of_depths(rows, &instances, 0, &view, &cam);
+        assert_eq!(owner(&plan.rows), None);
+        let FaceDepth::Fused(face) = &mut plan.rows[0].depth else {
+            panic!()
+        };
+        face.tilt_deg = 20.0;
+        let no = plan.rows[1].no;
+        assert_eq!(
+            owner(&plan.rows),
+            Some(spill::Spill {
+                owner: no,
+                piece: false
+            })
+        );
     }
 
     /// A mask the segmenter merged over a layer-1 face and the layer-2 face
