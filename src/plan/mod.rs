@@ -681,39 +681,43 @@ pub(crate) mod tests {
     /// A face left of a taller neighbour, in the band the right camera does
     /// not see past it, with depths at the neighbour's height: tilted past
     /// the tool's limit, those depths are taken for the neighbour's (the
-    /// matcher carried them over); level, it is a face of that layer.
+    /// matcher carried them over); level, it is a face of that layer. A
+    /// tilted face a layer lower there keeps its depths.
     #[test]
     fn tilted_depths_in_a_taller_neighbours_band_are_the_neighbours() {
-        let params = PlanParams {
-            edges_mm: vec![10.0],
-            ..PlanParams::default()
-        };
         // The neighbour's band at 30 mm is 83 px wide (DownCamera); the
         // face ends 26 px (6 mm) left of it, off its square.
-        let squares = [
-            (585.0, 500.0, 30.0, 0.0, 29.8),
-            (650.0, 500.0, 48.0, 0.0, 30.0),
-        ];
-        let (image, disp, instances) = scene(&squares);
-        let mut plan = plan_of(&image, &disp, &instances, params);
-        assert_eq!(plan.rows[0].layer, Some(3), "{:?}", plan.rows[0].depth);
-        let view = DisparityView::new(1280, 1024, &disp).unwrap();
-        let cam = DownCamera::standard();
-        let mut check = spill::SpillCheck::new(8, 15.0);
-        let mut owner = |rows: &[Row]| check.owner_of_depths(rows, &instances, 0, &view, &cam);
-        assert_eq!(owner(&plan.rows), None);
-        let FaceDepth::Fused(face) = &mut plan.rows[0].depth else {
-            panic!()
+        let owner = |z_mm: f32, tilt_deg: f32| {
+            let params = PlanParams {
+                edges_mm: vec![10.0],
+                ..PlanParams::default()
+            };
+            let squares = [
+                (585.0, 500.0, 30.0, 0.0, z_mm),
+                (650.0, 500.0, 48.0, 0.0, 30.0),
+            ];
+            let (image, disp, instances) = scene(&squares);
+            let mut plan = plan_of(&image, &disp, &instances, params);
+            let FaceDepth::Fused(face) = &mut plan.rows[0].depth else {
+                panic!("{:?}", plan.rows[0].depth)
+            };
+            face.tilt_deg = tilt_deg;
+            let view = DisparityView::new(1280, 1024, &disp).unwrap();
+            let mut check = spill::SpillCheck::new(8, 15.0);
+            let cam = DownCamera::standard();
+            let owner = check.owner_of_depths(&plan.rows, &instances, 0, &view, &cam);
+            (owner, plan.rows[1].no)
         };
-        face.tilt_deg = 20.0;
-        let no = plan.rows[1].no;
+        assert_eq!(owner(29.8, 1.0).0, None);
+        let (tilted, no) = owner(29.8, 20.0);
         assert_eq!(
-            owner(&plan.rows),
+            tilted,
             Some(spill::Spill {
                 owner: no,
                 piece: false
             })
         );
+        assert_eq!(owner(20.0, 20.0).0, None);
     }
 
     /// A mask the segmenter merged over a layer-1 face and the layer-2 face

@@ -23,10 +23,10 @@
 //! neighbour's top are both plain resin, the left-right check lets it
 //! through (session 19: slivers fused at a stack's height, 20 mm high). Those
 //! depths lie off the neighbour's square, and a real face at the
-//! neighbour's height can lie there too, so this counts only for a face whose
-//! depths are tilted past the tool's limit (which could not be taken anyway):
-//! most of its depths at its height in the neighbour's band make them the
-//! neighbour's.
+//! neighbour's height can lie there too, so this counts only for a face at
+//! the neighbour's layer whose depths are tilted past the tool's limit (which
+//! could not be taken anyway): most of its depths at its height in the
+//! neighbour's band make them the neighbour's.
 
 use super::centre::ON_FACE_MM;
 use super::Row;
@@ -103,7 +103,10 @@ impl SpillCheck {
             let below_next_layer = face.z_mm < g.z_mm + r.edge_mm.min(rows[i].edge_mm) / 2.0;
             if j != i && below_next_layer && g.valid_pixels > face.valid_pixels {
                 let half = r.edge_mm / 2.0 + smear_mm;
-                let band_px = if face.tilt_deg > self.limit_deg {
+                // Only depths at the neighbour's own layer can be its
+                // disparity carried over.
+                let same_layer = face.z_mm > g.z_mm - r.edge_mm.min(rows[i].edge_mm) / 2.0;
+                let band_px = if same_layer && face.tilt_deg > self.limit_deg {
                     occlusion_px(g.centre_px, g.centre_disp16, map)
                 } else {
                     0
