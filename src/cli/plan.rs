@@ -10,7 +10,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use calib::StereoRig;
-use twin::arm::tool::{gripper_pick, suction_pick, tool_frame, Miss, ToolGeometry};
+use twin::arm::collision;
+use twin::arm::tool::{
+    gripper_pick, suction_pick, tool_frame, Miss, ToolGeometry, ToolKind as TwinTool,
+};
 use twin::render::output::render_pair;
 use twin::render::{Eye, RenderConfig, Renderer};
 use twin::world::World;
@@ -506,7 +509,8 @@ impl Evaluator {
     /// The chosen pick tried on the true scene: the twin's tool at the pose
     /// the cell commands for it ([`PickGeometry::grasp_pose`]), judged by the
     /// twin's own grasp rules, which the demo's arm follows too. Jaws that
-    /// would sweep into a neighbour give `Miss::Blocked`.
+    /// would sweep into a neighbour give `Miss::Blocked`, and so does a cup
+    /// that takes its cube but meets another (in the demo, a collision).
     fn try_pick(&self, world: &World) -> Option<Result<u32, Miss>> {
         let (_, pose) = self.pick_pose()?;
         let mm = |um: i32| f64::from(um) / 1000.0;
@@ -518,7 +522,18 @@ impl Evaluator {
         );
         Some(match self.grasp.tool {
             ToolKind::Gripper => gripper_pick(world, &frame, &self.tool),
-            ToolKind::Suction => suction_pick(world, &frame, &self.tool),
+            ToolKind::Suction => suction_pick(world, &frame, &self.tool).and_then(|id| {
+                let by: Vec<u32> =
+                    collision::touching(world, &frame, TwinTool::SuctionCup, 0.0, &self.tool)
+                        .into_iter()
+                        .filter(|&other| other != id)
+                        .collect();
+                if by.is_empty() {
+                    Ok(id)
+                } else {
+                    Err(Miss::Blocked { id, by })
+                }
+            }),
         })
     }
 

@@ -356,7 +356,7 @@ impl Planner {
             row.angle_deg = None;
         }
         for i in 0..plan.rows.len() {
-            let contacts = self.contacts_of(i, &plan.rows, instances, map);
+            let contacts = self.contacts_of(i, &plan.rows, instances, disparity, map);
             plan.rows[i].contacts = contacts;
         }
         for row in &mut plan.rows {
@@ -394,6 +394,7 @@ impl Planner {
         i: usize,
         rows: &[Row],
         instances: &[Instance],
+        disparity: &DisparityView<'_>,
         map: &impl PointMap,
     ) -> Option<Contacts> {
         let face = rows[i].face()?;
@@ -427,7 +428,26 @@ impl Planner {
             }
             Tool::Suction(s) => {
                 let target = target(rows[i].angle_deg.unwrap_or(0.0));
-                Some(contacts::suction_contacts(s, &target, &self.obstacles))
+                let contacts = contacts::suction_contacts(s, &target, &self.obstacles);
+                // The obstacles are estimates (one without depth is assumed
+                // infinitely tall, one partly hidden as wide as a whole cube);
+                // what the camera sees of the target is not. Measured only
+                // where the estimates block it.
+                let seen = contacts.free_ways() == 0
+                    && reach_seen_on_face(
+                        &instances[i].mask,
+                        face,
+                        s.cup_diameter_mm / 2.0 + s.clearance_mm,
+                        disparity,
+                        map,
+                    );
+                Some(if seen {
+                    Contacts::Suction {
+                        touched: Default::default(),
+                    }
+                } else {
+                    contacts
+                })
             }
         }
     }
@@ -593,6 +613,75 @@ fn occluded_top(
     map.point(x as f32, y as f32, disp16).map(|p| p[2])
 }
 
+/// Share of the pixels within the cup's reach that may be off the face by
+/// their depth: stereo blunders inside a face, not a surface above it
+/// (which would take the pixels from the mask).
+const SEEN_OFF_FACE_SHARE: f32 = 0.01;
+
+/// Whether everything within `reach_mm` of the face's centre (in the cell
+/// frame, at the face's height) is the face itself, as the left camera sees
+/// it: every pixel there in the target's `mask`, and almost none with a
+/// depth off the face.
+///
+/// Anything standing above a point of the face would hide that point from
+/// the cameras above the bin, so nothing stands above the face within the
+/// reach, whatever the obstacles' estimates say. (An object resting higher
+/// up, with a gap beneath it, can overhang the face by up to the gap times
+/// the camera ray's slope, about a third; cubes in a heap rest on what is
+/// under them.) This is how the cup takes the top cube of a stack beside a
+/// sliver that has no depth, which as an obstacle of unknown height blocks
+/// everything within a cube's reach of it.
+fn reach_seen_on_face(
+    mask: &Mask,
+    face: &FusedFace,
+    reach_mm: f32,
+    disparity: &DisparityView<'_>,
+    map: &impl PointMap,
+) -> bool {
+    let d = face.centre_disp16;
+    let [u0, v0] = face.centre_px;
+    let (Some(p0), Some(pu), Some(pv)) = (
+        map.point(u0, v0, d),
+        map.point(u0 + 1.0, v0, d),
+        map.point(u0, v0 + 1.0, d),
+    ) else {
+        return false;
+    };
+    // The target's centre (the whole face's, which may lie off the mask's
+    // centroid) in the image, through the map's Jacobian at the centroid.
+    let ju = [pu[0] - p0[0], pu[1] - p0[1]];
+    let jv = [pv[0] - p0[0], pv[1] - p0[1]];
+    let det = ju[0] * jv[1] - ju[1] * jv[0];
+    if det.abs() < f32::EPSILON {
+        return false;
+    }
+    let [dx, dy] = [face.centre_mm[0] - p0[0], face.centre_mm[1] - p0[1]];
+    let uc = u0 + (dx * jv[1] - dy * jv[0]) / det;
+    let vc = v0 + (ju[0] * dy - ju[1] * dx) / det;
+    let px_mm = ju[0].hypot(ju[1]).min(jv[0].hypot(jv[1]));
+    let r = (reach_mm / px_mm).ceil() + 1.0;
+    let (mut within, mut off) = (0u32, 0u32);
+    for v in (vc - r).floor() as i64..=(vc + r).ceil() as i64 {
+        for u in (uc - r).floor() as i64..=(uc + r).ceil() as i64 {
+            let Some(p) = map.point(u as f32, v as f32, d) else {
+                return false;
+            };
+            if (p[0] - face.centre_mm[0]).hypot(p[1] - face.centre_mm[1]) > reach_mm {
+                continue;
+            }
+            let (Ok(x), Ok(y)) = (u32::try_from(u), u32::try_from(v)) else {
+                return false;
+            };
+            if !mask.contains(x, y) {
+                return false;
+            }
+            within += 1;
+            off += u32::from(centre::on_face(face.z_mm, x, y, disparity, map) == Some(false));
+        }
+    }
+    within > 0 && off as f32 <= SEEN_OFF_FACE_SHARE * within as f32
+}
+
 /// The image angle carried into the cell frame: map the face centre and a
 /// point 10 px along the edge direction at the face's disparity, and take
 /// the angle of the resulting cell-frame vector (any rotation or mirroring
@@ -656,11 +745,19 @@ pub(crate) mod tests {
 
     /// The squares with the `blind`-th one's depths removed.
     fn run_without_depth(squares: &[(f32, f32, f32, f32, f32)], blind: usize) -> Plan {
+        run_without_depth_with(squares, blind, PlanParams::default())
+    }
+
+    fn run_without_depth_with(
+        squares: &[(f32, f32, f32, f32, f32)],
+        blind: usize,
+        params: PlanParams,
+    ) -> Plan {
         let (image, mut disp, instances) = scene(squares);
         for (x, y) in instances[blind].mask.pixels() {
             disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
         }
-        plan_of(&image, &disp, &instances, PlanParams::default())
+        plan_of(&image, &disp, &instances, params)
     }
 
     fn plan_of(image: &[u8], disp: &[u16], instances: &[Instance], params: PlanParams) -> Plan {
@@ -870,6 +967,32 @@ pub(crate) mod tests {
             plan.rows[0].contacts.as_ref().unwrap().to_string(),
             "c:1 or cc:1"
         );
+        assert!(matches!(plan.choice, Choice::None(_)), "{:?}", plan.choice);
+    }
+
+    /// For the cup only the face under it counts: a neighbour without depth
+    /// is of unknown height, but nothing stands above the part of the
+    /// target that the camera sees. A square without depth lying over the
+    /// target's centre blocks it.
+    #[test]
+    fn the_cup_takes_a_face_it_sees_whole_within_its_reach() {
+        let cup = || PlanParams {
+            tool: Tool::Suction(SuctionParams::default()),
+            ..PlanParams::default()
+        };
+        let beside = [
+            (600.0, 500.0, 42.0, 0.0, 20.0),
+            (645.0, 500.0, 42.0, 0.0, 20.0),
+        ];
+        let plan = run_without_depth_with(&beside, 1, cup());
+        assert_eq!(plan.rows[0].contacts.as_ref().unwrap().to_string(), "no");
+        assert_eq!(plan.choice.picked(), Some(0));
+        let over = [
+            (600.0, 500.0, 42.0, 0.0, 20.0),
+            (612.0, 500.0, 42.0, 0.0, 30.0),
+        ];
+        let plan = run_without_depth_with(&over, 1, cup());
+        assert_eq!(plan.rows[0].contacts.as_ref().unwrap().to_string(), "s:1");
         assert!(matches!(plan.choice, Choice::None(_)), "{:?}", plan.choice);
     }
 
