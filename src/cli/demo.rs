@@ -255,19 +255,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     config.bin.size_mm = world.bin.size_mm;
     config.bin.wall_mm = world.bin.wall_mm;
     config.bin.centre_mm = world.bin.centre_mm;
-    // One kind of workpiece per bin, as in the cell; a 5 mm cube takes a
-    // cup narrower than its face, as a cell set up for it would mount.
-    if let Some(cube) = world.cubes.first() {
-        config.workpiece.edge_mm = cube.edge_mm().round();
-        config.suction.cup_diameter_mm = config
-            .suction
-            .cup_diameter_mm
-            .min(0.8 * config.workpiece.edge_mm);
-        config.suction.clearance_mm = config
-            .suction
-            .clearance_mm
-            .min(0.1 * config.workpiece.edge_mm);
-    }
+    let mut config = super::plan::configured_for(&config, &world);
     // A debug build perceives several times slower than the production
     // budgets allow; the demo reports the real stage times instead of
     // faulting on them.

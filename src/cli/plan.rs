@@ -973,7 +973,9 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
 
 /// `base` set up for the workpieces of `world`, as the cell running that
 /// bin would be configured: its distinct nominal edges (to 0.5 mm), the
-/// largest as `workpiece.edge_mm` and the others as `other_edges_mm`.
+/// largest as `workpiece.edge_mm` and the others as `other_edges_mm`, and a
+/// cup narrower than the smallest face, as a cell set up for it would mount
+/// (the configuration check refuses a wider one).
 pub fn configured_for(base: &Config, world: &World) -> Config {
     let mut edges: Vec<f64> = world
         .cubes
@@ -986,6 +988,11 @@ pub fn configured_for(base: &Config, world: &World) -> Config {
     if let Some((&first, rest)) = edges.split_first() {
         config.workpiece.edge_mm = first;
         config.workpiece.other_edges_mm = rest.to_vec();
+    }
+    if let Some(&smallest) = edges.last() {
+        let s = &mut config.suction;
+        s.cup_diameter_mm = s.cup_diameter_mm.min(0.8 * smallest);
+        s.clearance_mm = s.clearance_mm.min(0.1 * smallest);
     }
     config
 }
