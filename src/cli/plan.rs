@@ -1183,6 +1183,25 @@ mod tests {
         assert_eq!(score.matches[0].truth.id, 2);
     }
 
+    /// A bin of 5 mm cubes gets a cup that seals on their faces, so that a
+    /// suction configuration passes the cell's own check.
+    #[test]
+    fn a_bin_of_small_cubes_gets_a_cup_that_fits_them() {
+        let world = twin::scene::parse(
+            "[[cube]]\nedge_mm = 5.0\ncentre_mm = [200.0, 50.0, 2.5]\n",
+            "small",
+        )
+        .unwrap();
+        let mut base = Config::default();
+        base.arm.end_effector = crate::config::EndEffector::Suction;
+        let checked = |c: &Config| Config::parse(&c.to_toml(), Path::new("cell.toml"));
+        checked(&configured_for(&base, &world)).unwrap();
+        let mut unfitted = base;
+        unfitted.workpiece.edge_mm = 5.0;
+        let err = checked(&unfitted).unwrap_err().to_string();
+        assert!(err.contains("suction.cup_diameter_mm"), "{err}");
+    }
+
     #[test]
     fn a_second_piece_of_a_found_face_stays_a_false_detection() {
         // Cube 2 on cube 1, and cube 2's mask split in two pieces that both
