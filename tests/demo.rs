@@ -1,12 +1,16 @@
 //! `pickcell demo` end to end: the twin's arm on a pty, its cameras on
 //! iceoryx2, the whole perception chain and the cell, on the 5 mm
-//! reference scene with either tool, and on a bin with a cube out of the
-//! arm's reach.
+//! reference scene with either tool, on a random heap with the cup, and on
+//! a bin with a cube out of the arm's reach.
 
 use std::path::Path;
 use std::process::Command;
 
 const REF_5MM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenes/ref-5mm.toml");
+const RANDOM_10MM: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/config/scenes/random-10mm-seed7.toml"
+);
 
 fn demo(tool: &str, scene: &Path, out: &Path) -> (bool, serde_json::Value) {
     let status = Command::new(env!("CARGO_BIN_EXE_pickcell"))
@@ -29,6 +33,19 @@ fn the_cup_empties_the_5mm_reference_bin() {
     assert_eq!(summary["tray_count"], 5);
     assert_eq!(summary["collisions"], 0);
     assert_eq!(summary["perception"]["layer_accuracy_percent"], 100.0);
+}
+
+/// Ten 10 mm cubes heaped in three layers. As the heap comes down, slivers
+/// of cubes under others have no depth; the cup still takes a cube whose
+/// whole face it sees within its reach, so the bin is emptied.
+#[test]
+fn the_cup_empties_a_random_10mm_heap() {
+    let out = tempfile::tempdir().unwrap();
+    let (ok, summary) = demo("suction-cup", Path::new(RANDOM_10MM), out.path());
+    assert!(ok, "{summary:#}");
+    assert_eq!(summary["final_state"], "Done");
+    assert_eq!(summary["tray_count"], 10);
+    assert_eq!(summary["collisions"], 0);
 }
 
 /// The three 5 mm cubes of layer 1 stand about 1 to 3 mm apart, too close
