@@ -31,6 +31,7 @@ use crate::vision::depth::Reprojector;
 use crate::vision::fuse::{DepthMethod, DisparityView};
 use crate::vision::instance::Instance;
 use crate::vision::layers::layer_of;
+use crate::vision::pfm::Pfm;
 use crate::vision::rectify::RemapTable;
 
 /// The shipped model, relative to the repository root.
@@ -62,6 +63,12 @@ pub struct Args {
     /// corners and the chosen workpiece.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Write what the plan was made from into this directory (created if
+    /// missing): left.png (the rectified left image), disparity.pfm
+    /// (rectified, px, +inf invalid) and masks.png (16-bit instance ids,
+    /// the table's `No`, 0 = none).
+    #[arg(long)]
+    pub dump: Option<PathBuf>,
 }
 
 fn load_gray(path: &Path) -> anyhow::Result<image::GrayImage> {
@@ -143,6 +150,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .save(path)
         .with_context(|| format!("writing overlay {}", path.display()))?;
     }
+    if let Some(dir) = &args.dump {
+        dump(&perception, dir)?;
+    }
     // With --json stdout stays pure JSON lines.
     if args.json {
         eprintln!("{}", times_line(&perception.times()));
@@ -150,6 +160,32 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         writeln!(out, "{}", times_line(&perception.times()))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The rectified left image, the disparity and the instance labels of the
+/// last frame, for looking at a plan in other tools.
+fn dump(perception: &Perception, dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("creating dump directory {}", dir.display()))?;
+    let (w, h) = perception.size();
+    let path = dir.join("left.png");
+    image::GrayImage::from_raw(w as u32, h as u32, perception.rectified_left().to_vec())
+        .context("rectified image size does not match the frame")?
+        .save(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Pfm::from_disparity16(w, h, perception.disparity()).save(&dir.join("disparity.pfm"))?;
+    let mut labels = vec![0u16; w * h];
+    for inst in perception.instances() {
+        for (x, y) in inst.mask.pixels() {
+            labels[y as usize * w + x as usize] = u16::try_from(inst.id).unwrap_or(u16::MAX);
+        }
+    }
+    let path = dir.join("masks.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, labels)
+        .context("label image size does not match the frame")?
+        .save(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
 }
 
 /// Accuracy of the whole chain on rendered twin scenes, against their
