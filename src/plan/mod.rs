@@ -150,6 +150,10 @@ pub struct Planner {
     scratch: AngleScratch,
     /// The mask of the instance being planned, less its pixels off the face.
     face_mask: Mask,
+    /// The pixels with depth on the face of the instance being planned, and
+    /// their convex hull ([`merged_hull`]).
+    on_face_px: Vec<[f64; 2]>,
+    hull: Vec<[f64; 2]>,
     obstacles: Vec<Obstacle>,
     spill: spill::SpillCheck,
     /// The rows whose depths are another's.
@@ -173,6 +177,8 @@ impl Planner {
             per_instance: Vec::new(),
             scratch: AngleScratch::default(),
             face_mask: Mask::new(),
+            on_face_px: Vec::new(),
+            hull: Vec::new(),
             obstacles: Vec::new(),
             spilled: Vec::new(),
         })
@@ -263,16 +269,30 @@ impl Planner {
             // The angle is read from the face's own outline: mask pixels
             // whose depth puts them off the face are left out. Where a lower
             // neighbour's visible part was merged into the mask, its edges
-            // gave the face the neighbour's angle.
-            let outline = match &face {
+            // gave the face the neighbour's angle. A mask that has taken in a
+            // neighbour's face is cut to the hull of its on-face depths, and
+            // that is the face whose extent is measured too.
+            let (outline, extent_mask) = match &face {
                 Some(f) => {
+                    let merged = merged_hull(
+                        inst,
+                        f.z_mm,
+                        disparity,
+                        map,
+                        self.params.fuse.min_valid_pixels,
+                        &mut self.on_face_px,
+                        &mut self.hull,
+                    );
+                    let hull = &self.hull;
                     self.face_mask.refill(inst.bbox, |u, v| {
                         inst.mask.contains(u, v)
                             && centre::on_face(f.z_mm, u, v, disparity, map) != Some(false)
+                            && (!merged || within_hull(hull, u, v, HULL_MARGIN_PX))
                     });
-                    &self.face_mask
+                    let extent_mask = if merged { &self.face_mask } else { &inst.mask };
+                    (&self.face_mask, extent_mask)
                 }
-                None => &inst.mask,
+                None => (&inst.mask, &inst.mask),
             };
             let image_angle = angle::estimate(
                 &self.params.angle,
@@ -287,7 +307,13 @@ impl Planner {
             };
             let extent = match (&face, angle_deg, &image_angle) {
                 (Some(face), Some(a), Ok(lines)) => centre::FaceExtent::measure(
-                    face, a, lines, reach_mm, &inst.mask, disparity, map,
+                    face,
+                    a,
+                    lines,
+                    reach_mm,
+                    extent_mask,
+                    disparity,
+                    map,
                 ),
                 _ => None,
             };
@@ -571,6 +597,14 @@ fn between_layers(z_mm: f32, edge_mm: f32) -> bool {
 /// (mask borders are drawn from a half-resolution grid).
 const MASK_BORDER_PX: u32 = 3;
 
+/// A mask with depths off its face in this share of the number on it has
+/// taken in a neighbour's face ([`merged_hull`]).
+const MERGED_OFF_FACE_SHARE: f32 = 0.2;
+
+/// How far outside the hull of a merged mask's on-face depths its outline
+/// may run, px: the face's border pixels themselves often have no depth.
+const HULL_MARGIN_PX: f64 = 1.5;
+
 /// An upper bound on the height of a workpiece without depth that lies
 /// wholly in the target's half-occlusion, or `None`.
 ///
@@ -617,6 +651,53 @@ fn occluded_top(
 /// their depth: stereo blunders inside a face, not a surface above it
 /// (which would take the pixels from the mask).
 const SEEN_OFF_FACE_SHARE: f32 = 0.01;
+
+/// Whether `inst`'s mask has taken in a neighbour's face: depths off the
+/// face at `z_mm` in at least [`MERGED_OFF_FACE_SHARE`] of the number on
+/// it, and at least `min_off` of them. Then `hull` is the convex hull of
+/// `on_face`, the pixels with depth on the face, which is where the face's
+/// own outline lies: the mask's pixels without depth beyond it (a side
+/// face, the rest of the neighbour) are not the face, and their edges gave
+/// it the neighbour's angle.
+fn merged_hull(
+    inst: &Instance,
+    z_mm: f32,
+    disparity: &DisparityView<'_>,
+    map: &impl PointMap,
+    min_off: usize,
+    on_face: &mut Vec<[f64; 2]>,
+    hull: &mut Vec<[f64; 2]>,
+) -> bool {
+    on_face.clear();
+    let mut off = 0usize;
+    for (u, v) in inst.mask.pixels() {
+        match centre::on_face(z_mm, u, v, disparity, map) {
+            Some(true) => on_face.push([f64::from(u), f64::from(v)]),
+            Some(false) => off += 1,
+            None => {}
+        }
+    }
+    if on_face.len() < 3
+        || off < min_off
+        || (off as f32) < MERGED_OFF_FACE_SHARE * on_face.len() as f32
+    {
+        return false;
+    }
+    angle::convex_hull(on_face, hull);
+    hull.len() >= 3
+}
+
+/// Whether pixel `(u, v)` lies within `margin_px` of the convex polygon
+/// `hull` (counter-clockwise in image coordinates, as
+/// [`angle::convex_hull`] gives it) or inside it.
+fn within_hull(hull: &[[f64; 2]], u: u32, v: u32, margin_px: f64) -> bool {
+    let p = [f64::from(u), f64::from(v)];
+    hull.iter().zip(hull.iter().cycle().skip(1)).all(|(a, b)| {
+        let e = [b[0] - a[0], b[1] - a[1]];
+        let cross = e[0] * (p[1] - a[1]) - e[1] * (p[0] - a[0]);
+        cross >= -margin_px * e[0].hypot(e[1])
+    })
+}
 
 /// Whether everything within `reach_mm` of the face's centre (in the cell
 /// frame, at the face's height) is the face itself, as the left camera sees
@@ -860,6 +941,52 @@ pub(crate) mod tests {
             higher > at_height / 4 && higher < at_height,
             "{higher} {at_height}"
         );
+    }
+
+    /// A mask the segmenter merged over a top face and the lower face it
+    /// lies on, part of which has no depth (a side face, a shadow): the
+    /// face is cut to the hull of its own depths, so its angle and centre
+    /// are the top face's and it is picked. Without the cut the depth-less
+    /// part's edges and extent are taken for the face's.
+    #[test]
+    fn a_face_merged_with_the_one_below_is_cut_to_its_own_depths() {
+        let cam = DownCamera::standard();
+        let squares = [
+            (600.0, 500.0, 48.0, 0.0, 10.0),
+            (625.0, 500.0, 42.0, 30.0, 20.0),
+        ];
+        let (image, mut disp, instances) = scene(&squares);
+        let (lower, upper) = (&instances[0].mask, &instances[1].mask);
+        for (x, y) in lower.pixels().filter(|&(x, _)| x >= 590) {
+            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+        }
+        let (a, b) = (lower.bbox(), upper.bbox());
+        let bbox = BBox {
+            x0: a.x0.min(b.x0),
+            y0: a.y0.min(b.y0),
+            x1: a.x1.max(b.x1),
+            y1: a.y1.max(b.y1),
+        };
+        let merged = Instance {
+            mask: Mask::from_fn(bbox, |x, y| lower.contains(x, y) || upper.contains(x, y)),
+            ..instances[1].clone()
+        };
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        let plan = plan_of(&image, &disp, &[merged], params);
+        let row = &plan.rows[0];
+        assert_eq!(row.layer, Some(2));
+        let angle = row.angle_deg.expect("an angle");
+        assert!(angle::error_mod90(angle, 30.0) < 2.0, "{angle}");
+        let truth = cam
+            .point(625.0, 500.0, cam.disp16(20.0).round() as u16)
+            .unwrap();
+        let centre = row.face().unwrap().centre_mm;
+        let off = (centre[0] - truth[0]).hypot(centre[1] - truth[1]);
+        assert!(off < 0.5, "{centre:?} against {truth:?}");
+        assert_eq!(plan.choice.picked(), Some(row.no), "{:?}", row.status);
     }
 
     /// A mask the segmenter merged over two 10 mm faces side by side at
