@@ -24,7 +24,7 @@ use crate::config::Config;
 use crate::controller::perceiver::PickGeometry;
 use crate::controller::tool_of;
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
-use crate::plan::select::{self, Choice};
+use crate::plan::select::{self, Choice, NoPick};
 use crate::plan::{overlay, table, Plan, Planner};
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
@@ -293,6 +293,8 @@ pub struct SceneScore {
     pub picked_row: Option<usize>,
     /// What the twin's tool takes at that pick ([`Evaluator::try_pick`]).
     pub trial: Option<Result<u32, Miss>>,
+    /// Why the plan chose nothing, if it did.
+    pub no_pick: Option<NoPick>,
 }
 
 impl SceneScore {
@@ -362,6 +364,7 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         matches,
         picked_row,
         trial: None,
+        no_pick: None,
     }
 }
 
@@ -622,6 +625,9 @@ impl Evaluator {
         );
         let mut chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
         chain.trial = self.try_pick(world);
+        if let Choice::None(why) = plan.choice {
+            chain.no_pick = Some(why);
+        }
         let (w, h) = self.perception.size();
         let image =
             GrayView::new(w, h, self.perception.rectified_left()).expect("sized at start-up");
@@ -760,6 +766,9 @@ pub struct Summary {
     pub trials_other_cube: usize,
     /// Chosen picks the twin's tool missed, by reason.
     pub trial_misses: std::collections::BTreeMap<&'static str, usize>,
+    /// The rows of the plans that chose nothing, by why each was
+    /// unpickable (as the plan table words it).
+    pub no_pick_rows: std::collections::BTreeMap<&'static str, usize>,
     pub times: Vec<Duration>,
     pub stages: Vec<StageTimes>,
 }
@@ -850,6 +859,11 @@ impl Summary {
             Some(Ok(id)) if s.pick().is_some_and(|m| m.truth.id == *id) => self.trials_taken += 1,
             Some(Ok(_)) => self.trials_other_cube += 1,
             Some(Err(miss)) => *self.trial_misses.entry(miss_reason(miss)).or_default() += 1,
+        }
+        if let Some(why) = &s.no_pick {
+            for (n, what) in why.reasons().into_iter().filter(|r| r.0 > 0) {
+                *self.no_pick_rows.entry(what).or_default() += n;
+            }
         }
     }
 
@@ -976,6 +990,20 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         chain.trials_taken,
         chain.trials_other_cube,
         if misses.is_empty() { "none".to_string() } else { misses.join(", ") }
+    );
+    let rows: Vec<String> = chain
+        .no_pick_rows
+        .iter()
+        .map(|(why, n)| format!("{n} {why}"))
+        .collect();
+    println!(
+        "plans without a pick: {}; their rows: {}",
+        chain.scenes - chain.picks,
+        if rows.is_empty() {
+            "none".to_string()
+        } else {
+            rows.join(", ")
+        }
     );
     let stage = |f: fn(&StageTimes) -> Duration| {
         let mut v: Vec<f32> = chain.stages.iter().map(|t| ms(f(t)) as f32).collect();

@@ -601,9 +601,13 @@ const MASK_BORDER_PX: u32 = 3;
 /// taken in a neighbour's face ([`merged_hull`]).
 const MERGED_OFF_FACE_SHARE: f32 = 0.2;
 
-/// How far outside the hull of a merged mask's on-face depths its outline
-/// may run, px: the face's border pixels themselves often have no depth.
-const HULL_MARGIN_PX: f64 = 1.5;
+/// How far outside the hull of a merged mask's on-face depths the face may
+/// reach, px: half the census window (4 px) at the cell's half-resolution
+/// matching. A face's depth runs that far past its border where the census
+/// window straddles it, and its own border pixels can lack depth for as
+/// far; within the hull's depths alone a face was found 1.5 mm off
+/// (docs/plan-bench.md, session 21).
+const HULL_MARGIN_PX: f64 = 8.0;
 
 /// An upper bound on the height of a workpiece without depth that lies
 /// wholly in the target's half-occlusion, or `None`.

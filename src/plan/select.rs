@@ -191,10 +191,12 @@ pub enum NoPick {
     },
 }
 
-impl fmt::Display for NoPick {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            NoPick::EmptyBin => f.write_str("no workpiece detected"),
+impl NoPick {
+    /// How many workpieces were unpickable for each reason, with the
+    /// reason's words; all 0 for an empty bin.
+    pub fn reasons(&self) -> [(usize, &'static str); 9] {
+        let [a, b, c, d, e, f, g, h, i] = match *self {
+            NoPick::EmptyBin => [0; 9],
             NoPick::Unpickable {
                 blocked,
                 tilted,
@@ -205,27 +207,45 @@ impl fmt::Display for NoPick {
                 tool_does_not_fit,
                 skipped,
                 out_of_reach,
-            } => {
-                let parts = [
-                    (*blocked, "blocked"),
-                    (*tilted, "tilted past the tool's limit"),
-                    (*no_depth, "too little depth"),
-                    (*no_angle, "no angle"),
-                    (*weak_angle, "a weak angle"),
-                    (*centre_uncertain, "partly hidden or not one face"),
-                    (*tool_does_not_fit, "too big or small for the gripper"),
-                    (*skipped, "given up after failed grasps"),
-                    (*out_of_reach, "out of the arm's reach"),
-                ];
-                let total: usize = parts.iter().map(|p| p.0).sum();
-                f.write_str("nothing can be picked safely:")?;
-                for (i, (n, what)) in parts.iter().filter(|p| p.0 > 0).enumerate() {
-                    let sep = if i == 0 { " " } else { ", " };
-                    write!(f, "{sep}{n} of {total} {what}")?;
-                }
-                Ok(())
-            }
+            } => [
+                blocked,
+                tilted,
+                no_depth,
+                no_angle,
+                weak_angle,
+                centre_uncertain,
+                tool_does_not_fit,
+                skipped,
+                out_of_reach,
+            ],
+        };
+        [
+            (a, "blocked"),
+            (b, "tilted past the tool's limit"),
+            (c, "too little depth"),
+            (d, "no angle"),
+            (e, "a weak angle"),
+            (f, "partly hidden or not one face"),
+            (g, "too big or small for the gripper"),
+            (h, "given up after failed grasps"),
+            (i, "out of the arm's reach"),
+        ]
+    }
+}
+
+impl fmt::Display for NoPick {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if *self == NoPick::EmptyBin {
+            return f.write_str("no workpiece detected");
         }
+        let parts = self.reasons();
+        let total: usize = parts.iter().map(|p| p.0).sum();
+        f.write_str("nothing can be picked safely:")?;
+        for (i, (n, what)) in parts.iter().filter(|p| p.0 > 0).enumerate() {
+            let sep = if i == 0 { " " } else { ", " };
+            write!(f, "{sep}{n} of {total} {what}")?;
+        }
+        Ok(())
     }
 }
 
