@@ -295,6 +295,9 @@ pub struct SceneScore {
     pub trial: Option<Result<u32, Miss>>,
     /// Why the plan chose nothing, if it did.
     pub no_pick: Option<NoPick>,
+    /// For a plan that chose nothing: a fully visible cube the twin's tool
+    /// takes at its true pose was there ([`Evaluator::free_in_truth`]).
+    pub free_in_truth: bool,
 }
 
 impl SceneScore {
@@ -365,6 +368,7 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         picked_row,
         trial: None,
         no_pick: None,
+        free_in_truth: false,
     }
 }
 
@@ -553,13 +557,18 @@ impl Evaluator {
     fn try_pick(&self, world: &World) -> Option<Result<u32, Miss>> {
         let (_, pose) = self.pick_pose()?;
         let mm = |um: i32| f64::from(um) / 1000.0;
-        let frame = tool_frame(
-            mm(pose.x_um),
-            mm(pose.y_um),
+        Some(self.trial_at(
+            world,
+            [mm(pose.x_um), mm(pose.y_um)],
             mm(pose.z_um) - self.grasp.stage_z_mm,
             mm(pose.r_mdeg),
-        );
-        Some(match self.grasp.tool {
+        ))
+    }
+
+    /// The twin's tool at `xy`, `z_mm` above the stage, turned to `r_deg`.
+    fn trial_at(&self, world: &World, xy: [f64; 2], z_mm: f64, r_deg: f64) -> Result<u32, Miss> {
+        let frame = tool_frame(xy[0], xy[1], z_mm, r_deg);
+        match self.grasp.tool {
             ToolKind::Gripper => gripper_pick(world, &frame, &self.tool),
             ToolKind::Suction => suction_pick(world, &frame, &self.tool).and_then(|id| {
                 let by: Vec<u32> =
@@ -573,7 +582,24 @@ impl Evaluator {
                     Err(Miss::Blocked { id, by })
                 }
             }),
-        })
+        }
+    }
+
+    /// Whether the twin's tool takes one of the fully visible faces of
+    /// `truth` at its true pose (either pair of sides for the jaws): for a
+    /// plan that chose nothing, whether a pick was there to be had.
+    fn free_in_truth(&self, world: &World, truth: &[TruthFace]) -> bool {
+        truth
+            .iter()
+            .filter(|t| t.visible_fraction >= WHOLLY_VISIBLE)
+            .any(|t| {
+                let [x, y, z] = t.centre_mm.map(f64::from);
+                let z = z - self.grasp.grasp_depth_mm;
+                [0.0, 90.0].iter().any(|turn| {
+                    self.trial_at(world, [x, y], z, f64::from(t.yaw_deg) + turn)
+                        .is_ok_and(|id| id == t.id)
+                })
+            })
     }
 
     pub fn rig(&self) -> &StereoRig {
@@ -627,6 +653,7 @@ impl Evaluator {
         chain.trial = self.try_pick(world);
         if let Choice::None(why) = plan.choice {
             chain.no_pick = Some(why);
+            chain.free_in_truth = self.free_in_truth(world, &truth);
         }
         let (w, h) = self.perception.size();
         let image =
@@ -729,6 +756,9 @@ fn top_face_area_px(renderer: &Renderer, world: &World, cube: &twin::world::Cube
 /// fully visible in the error tables.
 pub const FULLY_VISIBLE: f32 = 0.9;
 
+/// A face this much in view has nothing lying on it.
+const WHOLLY_VISIBLE: f32 = 0.99;
+
 /// Figures over a set of scenes.
 #[derive(Debug, Default)]
 pub struct Summary {
@@ -769,6 +799,8 @@ pub struct Summary {
     /// The rows of the plans that chose nothing, by why each was
     /// unpickable (as the plan table words it).
     pub no_pick_rows: std::collections::BTreeMap<&'static str, usize>,
+    /// Plans that chose nothing where a fully visible cube could be taken.
+    pub no_pick_free_in_truth: usize,
     pub times: Vec<Duration>,
     pub stages: Vec<StageTimes>,
 }
@@ -860,6 +892,7 @@ impl Summary {
             Some(Ok(_)) => self.trials_other_cube += 1,
             Some(Err(miss)) => *self.trial_misses.entry(miss_reason(miss)).or_default() += 1,
         }
+        self.no_pick_free_in_truth += usize::from(s.free_in_truth);
         if let Some(why) = &s.no_pick {
             for (n, what) in why.reasons().into_iter().filter(|r| r.0 > 0) {
                 *self.no_pick_rows.entry(what).or_default() += n;
@@ -997,8 +1030,9 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         .map(|(why, n)| format!("{n} {why}"))
         .collect();
     println!(
-        "plans without a pick: {}; their rows: {}",
+        "plans without a pick: {} ({} with a fully visible cube the twin's tool takes at its true pose); their rows: {}",
         chain.scenes - chain.picks,
+        chain.no_pick_free_in_truth,
         if rows.is_empty() {
             "none".to_string()
         } else {
