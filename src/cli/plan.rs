@@ -14,7 +14,7 @@ use twin::arm::collision;
 use twin::arm::tool::{
     gripper_pick, suction_pick, tool_frame, Miss, ToolGeometry, ToolKind as TwinTool,
 };
-use twin::render::output::render_pair;
+use twin::render::output::{render_pair, CubeTruth};
 use twin::render::{Eye, RenderConfig, Renderer};
 use twin::world::World;
 
@@ -24,8 +24,11 @@ use crate::config::Config;
 use crate::controller::perceiver::PickGeometry;
 use crate::controller::tool_of;
 use crate::perception::{Perception, PerceptionSettings, StageTimes};
+use crate::plan::contacts::{
+    gripper_contacts, suction_contacts, Footprint, Obstacle, Target, Thing,
+};
 use crate::plan::select::{self, Choice, NoPick};
-use crate::plan::{overlay, table, Plan, Planner};
+use crate::plan::{overlay, table, Plan, Planner, Tool};
 use crate::vision::corners::GrayView;
 use crate::vision::depth::Reprojector;
 use crate::vision::fuse::{DepthMethod, DisparityView};
@@ -295,9 +298,13 @@ pub struct SceneScore {
     pub trial: Option<Result<u32, Miss>>,
     /// Why the plan chose nothing, if it did.
     pub no_pick: Option<NoPick>,
-    /// For a plan that chose nothing: a fully visible cube the twin's tool
-    /// takes at its true pose was there ([`Evaluator::free_in_truth`]).
-    pub free_in_truth: bool,
+    /// For a plan that chose nothing: a wholly visible cube the twin's tool
+    /// takes at its true pose ([`Evaluator::free_in_truth`]).
+    pub free_in_truth: Option<u32>,
+    /// For a plan that chose nothing: a wholly visible cube the plan's own
+    /// tool model finds free among the true cubes
+    /// ([`Evaluator::free_by_plan_geometry`]).
+    pub free_by_plan_geometry: Option<u32>,
 }
 
 impl SceneScore {
@@ -368,7 +375,8 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         picked_row,
         trial: None,
         no_pick: None,
-        free_in_truth: false,
+        free_in_truth: None,
+        free_by_plan_geometry: None,
     }
 }
 
@@ -585,14 +593,14 @@ impl Evaluator {
         }
     }
 
-    /// Whether the twin's tool takes one of the fully visible faces of
-    /// `truth` at its true pose (either pair of sides for the jaws): for a
-    /// plan that chose nothing, whether a pick was there to be had.
-    fn free_in_truth(&self, world: &World, truth: &[TruthFace]) -> bool {
+    /// The first wholly visible face of `truth` that the twin's tool takes at
+    /// its true pose (either pair of sides for the jaws): for a plan that
+    /// chose nothing, a pick that was there to be had.
+    fn free_in_truth(&self, world: &World, truth: &[TruthFace]) -> Option<u32> {
         truth
             .iter()
             .filter(|t| t.visible_fraction >= WHOLLY_VISIBLE)
-            .any(|t| {
+            .find(|t| {
                 let [x, y, z] = t.centre_mm.map(f64::from);
                 let z = z - self.grasp.grasp_depth_mm;
                 [0.0, 90.0].iter().any(|turn| {
@@ -600,6 +608,49 @@ impl Evaluator {
                         .is_ok_and(|id| id == t.id)
                 })
             })
+            .map(|t| t.id)
+    }
+
+    /// The first wholly visible face of `truth` that the plan's own tool
+    /// model finds free when it is given the truth: every cube in the bin
+    /// (`cubes`) as an obstacle at its true place, angle and height, and the
+    /// bin's walls. For a plan that chose nothing, whether perfect
+    /// perception would have had a pick.
+    fn free_by_plan_geometry(&self, cubes: &[CubeTruth], truth: &[TruthFace]) -> Option<u32> {
+        let params = self.perception.planner().params();
+        let obstacle = |c: &CubeTruth| {
+            let edge = c.edge_mm as f32;
+            let top = c.top_face_centre_mm[2] as f32;
+            Obstacle {
+                what: Thing::Workpiece(c.id),
+                centre: [c.centre_mm[0] as f32, c.centre_mm[1] as f32],
+                footprint: Footprint::square(edge, c.yaw_deg as f32),
+                z: [top - edge, top],
+            }
+        };
+        truth
+            .iter()
+            .filter(|t| t.visible_fraction >= WHOLLY_VISIBLE)
+            .find(|t| {
+                let others: Vec<Obstacle> = cubes
+                    .iter()
+                    .filter(|c| c.place == "bin" && c.id != t.id)
+                    .map(obstacle)
+                    .chain(params.bin.walls())
+                    .collect();
+                let target = Target {
+                    centre: [t.centre_mm[0], t.centre_mm[1]],
+                    z_mm: t.centre_mm[2],
+                    angle_deg: t.yaw_deg,
+                    edge_mm: t.edge_mm,
+                };
+                let contacts = match &params.tool {
+                    Tool::Gripper(g) => gripper_contacts(g, &target, &others),
+                    Tool::Suction(s) => suction_contacts(s, &target, &others),
+                };
+                contacts.free_ways() > 0
+            })
+            .map(|t| t.id)
     }
 
     pub fn rig(&self) -> &StereoRig {
@@ -654,6 +705,7 @@ impl Evaluator {
         if let Choice::None(why) = plan.choice {
             chain.no_pick = Some(why);
             chain.free_in_truth = self.free_in_truth(world, &truth);
+            chain.free_by_plan_geometry = self.free_by_plan_geometry(&pair.file.cubes, &truth);
         }
         let (w, h) = self.perception.size();
         let image =
@@ -799,8 +851,10 @@ pub struct Summary {
     /// The rows of the plans that chose nothing, by why each was
     /// unpickable (as the plan table words it).
     pub no_pick_rows: std::collections::BTreeMap<&'static str, usize>,
-    /// Plans that chose nothing where a fully visible cube could be taken.
+    /// Plans that chose nothing where a wholly visible cube could be taken:
+    /// by the twin's tool, and by the plan's tool model given the truth.
     pub no_pick_free_in_truth: usize,
+    pub no_pick_free_by_plan_geometry: usize,
     pub times: Vec<Duration>,
     pub stages: Vec<StageTimes>,
 }
@@ -892,7 +946,8 @@ impl Summary {
             Some(Ok(_)) => self.trials_other_cube += 1,
             Some(Err(miss)) => *self.trial_misses.entry(miss_reason(miss)).or_default() += 1,
         }
-        self.no_pick_free_in_truth += usize::from(s.free_in_truth);
+        self.no_pick_free_in_truth += usize::from(s.free_in_truth.is_some());
+        self.no_pick_free_by_plan_geometry += usize::from(s.free_by_plan_geometry.is_some());
         if let Some(why) = &s.no_pick {
             for (n, what) in why.reasons().into_iter().filter(|r| r.0 > 0) {
                 *self.no_pick_rows.entry(what).or_default() += n;
@@ -1030,9 +1085,10 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         .map(|(why, n)| format!("{n} {why}"))
         .collect();
     println!(
-        "plans without a pick: {} ({} with a fully visible cube the twin's tool takes at its true pose); their rows: {}",
+        "plans without a pick: {} (with a wholly visible cube that the twin's tool takes at its true pose: {}; that the plan's tool model finds free among the true cubes: {}); their rows: {}",
         chain.scenes - chain.picks,
         chain.no_pick_free_in_truth,
+        chain.no_pick_free_by_plan_geometry,
         if rows.is_empty() {
             "none".to_string()
         } else {
@@ -1192,6 +1248,12 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                         f64::from(pose.y_um) / 1000.0,
                         f64::from(pose.z_um) / 1000.0,
                         f64::from(pose.r_mdeg) / 1000.0,
+                    );
+                }
+                if let Some(why) = &result.chain.no_pick {
+                    println!(
+                        "  no pick ({why}); free at its true pose, by the twin's tool: {:?}, by the plan's model among the true cubes: {:?}",
+                        result.chain.free_in_truth, result.chain.free_by_plan_geometry
                     );
                 }
                 let mut one = Summary::default();
