@@ -845,6 +845,18 @@ pub(crate) mod tests {
         plan_of(&image, &disp, &instances, params)
     }
 
+    /// One mask over the pixels of both: a merge by the segmenter.
+    fn union(a: &Mask, b: &Mask) -> Mask {
+        let (p, q) = (a.bbox(), b.bbox());
+        let bbox = BBox {
+            x0: p.x0.min(q.x0),
+            y0: p.y0.min(q.y0),
+            x1: p.x1.max(q.x1),
+            y1: p.y1.max(q.y1),
+        };
+        Mask::from_fn(bbox, |x, y| a.contains(x, y) || b.contains(x, y))
+    }
+
     fn plan_of(image: &[u8], disp: &[u16], instances: &[Instance], params: PlanParams) -> Plan {
         let mut planner = Planner::new(params).unwrap();
         let mut plan = Plan::default();
@@ -921,16 +933,7 @@ pub(crate) mod tests {
         assert_eq!(alone.rows[0].layer, Some(1));
         assert_eq!(alone.rows[1].layer, Some(2));
         let upper = instances.pop().unwrap().mask;
-        let lower = instances[0].mask.clone();
-        let (a, b) = (lower.bbox(), upper.bbox());
-        let bbox = BBox {
-            x0: a.x0.min(b.x0),
-            y0: a.y0.min(b.y0),
-            x1: a.x1.max(b.x1),
-            y1: a.y1.max(b.y1),
-        };
-        instances[0].mask =
-            Mask::from_fn(bbox, |x, y| lower.contains(x, y) || upper.contains(x, y));
+        instances[0].mask = union(&instances[0].mask, &upper);
         let merged = plan_of(&image, &disp, &instances, params);
         let FaceDepth::Flagged(DepthFlag::HigherInside {
             z_mm,
@@ -964,15 +967,8 @@ pub(crate) mod tests {
         for (x, y) in lower.pixels().filter(|&(x, _)| x >= 590) {
             disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
         }
-        let (a, b) = (lower.bbox(), upper.bbox());
-        let bbox = BBox {
-            x0: a.x0.min(b.x0),
-            y0: a.y0.min(b.y0),
-            x1: a.x1.max(b.x1),
-            y1: a.y1.max(b.y1),
-        };
         let merged = Instance {
-            mask: Mask::from_fn(bbox, |x, y| lower.contains(x, y) || upper.contains(x, y)),
+            mask: union(lower, upper),
             ..instances[1].clone()
         };
         let params = PlanParams {

@@ -195,7 +195,18 @@ impl NoPick {
     /// How many workpieces were unpickable for each reason, with the
     /// reason's words; all 0 for an empty bin.
     pub fn reasons(&self) -> [(usize, &'static str); 9] {
-        let [a, b, c, d, e, f, g, h, i] = match *self {
+        const WORDS: [&str; 9] = [
+            "blocked",
+            "tilted past the tool's limit",
+            "too little depth",
+            "no angle",
+            "a weak angle",
+            "partly hidden or not one face",
+            "too big or small for the gripper",
+            "given up after failed grasps",
+            "out of the arm's reach",
+        ];
+        let counts = match *self {
             NoPick::EmptyBin => [0; 9],
             NoPick::Unpickable {
                 blocked,
@@ -219,17 +230,7 @@ impl NoPick {
                 out_of_reach,
             ],
         };
-        [
-            (a, "blocked"),
-            (b, "tilted past the tool's limit"),
-            (c, "too little depth"),
-            (d, "no angle"),
-            (e, "a weak angle"),
-            (f, "partly hidden or not one face"),
-            (g, "too big or small for the gripper"),
-            (h, "given up after failed grasps"),
-            (i, "out of the arm's reach"),
-        ]
+        std::array::from_fn(|k| (counts[k], WORDS[k]))
     }
 }
 
