@@ -1,6 +1,6 @@
 //! `pickcell demo` end to end: the twin's arm on a pty, its cameras on
 //! iceoryx2, the whole perception chain and the cell, on the 5 mm
-//! reference scene with either tool, on a random heap with the cup, and on
+//! reference scene with either tool, on random heaps with the cup, and on
 //! a bin with a cube out of the arm's reach.
 
 use std::path::Path;
@@ -10,6 +10,10 @@ const REF_5MM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenes/ref-5m
 const RANDOM_10MM: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/config/scenes/random-10mm-seed7.toml"
+);
+const RANDOM_5MM: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/config/scenes/random-5mm-seed3.toml"
 );
 
 fn demo(tool: &str, scene: &Path, out: &Path) -> (bool, serde_json::Value) {
@@ -45,6 +49,19 @@ fn the_cup_empties_a_random_10mm_heap() {
     assert!(ok, "{summary:#}");
     assert_eq!(summary["final_state"], "Done");
     assert_eq!(summary["tray_count"], 10);
+    assert_eq!(summary["collisions"], 0);
+}
+
+/// The top cube of this heap shares one mask with a lower face and its own
+/// side face (the segmenter merged them); the plan cuts it to its own
+/// depths, and the cup takes it and then the rest.
+#[test]
+fn the_cup_empties_a_random_5mm_heap() {
+    let out = tempfile::tempdir().unwrap();
+    let (ok, summary) = demo("suction-cup", Path::new(RANDOM_5MM), out.path());
+    assert!(ok, "{summary:#}");
+    assert_eq!(summary["final_state"], "Done");
+    assert_eq!(summary["tray_count"], 8);
     assert_eq!(summary["collisions"], 0);
 }
 
