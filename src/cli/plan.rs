@@ -1127,9 +1127,11 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
 
 /// `base` set up for the workpieces of `world`, as the cell running that
 /// bin would be configured: its distinct nominal edges (to 0.5 mm), the
-/// largest as `workpiece.edge_mm` and the others as `other_edges_mm`, and a
+/// largest as `workpiece.edge_mm` and the others as `other_edges_mm`, a
 /// cup narrower than the smallest face, as a cell set up for it would mount
-/// (the configuration check refuses a wider one).
+/// (the configuration check refuses a wider one), and jaws that open to at
+/// most twice the largest edge (the shipped 20 mm are for 10 mm cubes; on
+/// 5 mm ones they would need 7.5 mm free beside each face).
 pub fn configured_for(base: &Config, world: &World) -> Config {
     let mut edges: Vec<f64> = world
         .cubes
@@ -1142,6 +1144,7 @@ pub fn configured_for(base: &Config, world: &World) -> Config {
     if let Some((&first, rest)) = edges.split_first() {
         config.workpiece.edge_mm = first;
         config.workpiece.other_edges_mm = rest.to_vec();
+        config.gripper.opening_mm = config.gripper.opening_mm.min(2.0 * first);
     }
     if let Some(&smallest) = edges.last() {
         let s = &mut config.suction;
@@ -1341,6 +1344,22 @@ mod tests {
         let score = match_faces(&faces, &[row], None);
         assert_eq!(score.matches.len(), 1);
         assert_eq!(score.matches[0].truth.id, 2);
+    }
+
+    /// A bin of 5 mm cubes gets jaws that open to 10 mm; the shipped ones,
+    /// for 10 mm cubes, are kept where those are in the bin.
+    #[test]
+    fn a_bin_of_small_cubes_gets_jaws_that_fit_them() {
+        let bin = |cubes: &str| twin::scene::parse(cubes, "bin").unwrap();
+        let small = bin("[[cube]]\nedge_mm = 5.0\ncentre_mm = [200.0, 50.0, 2.5]\n");
+        let mixed = bin(concat!(
+            "[[cube]]\nedge_mm = 5.0\ncentre_mm = [200.0, 50.0, 2.5]\n",
+            "[[cube]]\nedge_mm = 10.0\ncentre_mm = [220.0, 50.0, 5.0]\n",
+        ));
+        let base = Config::default();
+        assert_eq!(base.gripper.opening_mm, 20.0);
+        assert_eq!(configured_for(&base, &small).gripper.opening_mm, 10.0);
+        assert_eq!(configured_for(&base, &mixed).gripper.opening_mm, 20.0);
     }
 
     /// A bin of 5 mm cubes gets a cup that seals on their faces, so that a
