@@ -654,9 +654,10 @@ fn fit_line<'a>(
 }
 
 /// Convex hull of `pts` (sorted in place) into `hull` (Andrew's monotone
-/// chain), without collinear points.
+/// chain), without collinear points. The sort is unstable because the
+/// stable one allocates, and the plan runs this every frame.
 pub(crate) fn convex_hull(pts: &mut [[f64; 2]], hull: &mut Vec<[f64; 2]>) {
-    pts.sort_by(|a, b| a.partial_cmp(b).expect("finite pixel coordinates"));
+    pts.sort_unstable_by(|a, b| a.partial_cmp(b).expect("finite pixel coordinates"));
     let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
         (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
     };
