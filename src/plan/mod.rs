@@ -148,8 +148,11 @@ pub struct Planner {
     candidates: Vec<Corner>,
     per_instance: Vec<Vec<Corner>>,
     scratch: AngleScratch,
-    /// The mask of the instance being planned, less its pixels off the face.
+    /// The mask of the instance being planned, less its pixels off the face
+    /// (and, where it has taken in a neighbour's face, cut to the face).
     face_mask: Mask,
+    /// `face_mask` before that cut.
+    uncut_mask: Mask,
     /// The pixels with depth on the face of the instance being planned, and
     /// their convex hull ([`merged_hull`]).
     on_face_px: Vec<[f64; 2]>,
@@ -177,6 +180,7 @@ impl Planner {
             per_instance: Vec::new(),
             scratch: AngleScratch::default(),
             face_mask: Mask::new(),
+            uncut_mask: Mask::new(),
             on_face_px: Vec::new(),
             hull: Vec::new(),
             obstacles: Vec::new(),
@@ -274,21 +278,38 @@ impl Planner {
             // that is the face whose extent is measured too.
             let (outline, extent_mask) = match &face {
                 Some(f) => {
+                    let on_face = &mut self.on_face_px;
+                    on_face.clear();
+                    let mut off = 0;
+                    self.face_mask.refill(inst.bbox, |u, v| {
+                        if !inst.mask.contains(u, v) {
+                            return false;
+                        }
+                        match centre::on_face(f.z_mm, u, v, disparity, map) {
+                            Some(true) => {
+                                on_face.push([f64::from(u), f64::from(v)]);
+                                true
+                            }
+                            Some(false) => {
+                                off += 1;
+                                false
+                            }
+                            None => true,
+                        }
+                    });
                     let merged = merged_hull(
-                        inst,
-                        f.z_mm,
-                        disparity,
-                        map,
+                        off,
                         self.params.fuse.min_valid_pixels,
                         &mut self.on_face_px,
                         &mut self.hull,
                     );
-                    let hull = &self.hull;
-                    self.face_mask.refill(inst.bbox, |u, v| {
-                        inst.mask.contains(u, v)
-                            && centre::on_face(f.z_mm, u, v, disparity, map) != Some(false)
-                            && (!merged || within_hull(hull, u, v, HULL_MARGIN_PX))
-                    });
+                    if merged {
+                        std::mem::swap(&mut self.face_mask, &mut self.uncut_mask);
+                        let (uncut, hull) = (&self.uncut_mask, &self.hull);
+                        self.face_mask.refill(inst.bbox, |u, v| {
+                            uncut.contains(u, v) && within_hull(hull, u, v, HULL_MARGIN_PX)
+                        });
+                    }
                     let extent_mask = if merged { &self.face_mask } else { &inst.mask };
                     (&self.face_mask, extent_mask)
                 }
@@ -656,31 +677,19 @@ fn occluded_top(
 /// (which would take the pixels from the mask).
 const SEEN_OFF_FACE_SHARE: f32 = 0.01;
 
-/// Whether `inst`'s mask has taken in a neighbour's face: depths off the
-/// face at `z_mm` in at least [`MERGED_OFF_FACE_SHARE`] of the number on
-/// it, and at least `min_off` of them. Then `hull` is the convex hull of
-/// `on_face`, the pixels with depth on the face, which is where the face's
+/// Whether a mask with `off` depths off its face and `on_face` pixels with
+/// depth on it has taken in a neighbour's face: `off` at least
+/// [`MERGED_OFF_FACE_SHARE`] of the number on it, and at least `min_off`.
+/// Then `hull` is the convex hull of `on_face`, which is where the face's
 /// own outline lies: the mask's pixels without depth beyond it (a side
 /// face, the rest of the neighbour) are not the face, and their edges gave
 /// it the neighbour's angle.
 fn merged_hull(
-    inst: &Instance,
-    z_mm: f32,
-    disparity: &DisparityView<'_>,
-    map: &impl PointMap,
+    off: usize,
     min_off: usize,
-    on_face: &mut Vec<[f64; 2]>,
+    on_face: &mut [[f64; 2]],
     hull: &mut Vec<[f64; 2]>,
 ) -> bool {
-    on_face.clear();
-    let mut off = 0usize;
-    for (u, v) in inst.mask.pixels() {
-        match centre::on_face(z_mm, u, v, disparity, map) {
-            Some(true) => on_face.push([f64::from(u), f64::from(v)]),
-            Some(false) => off += 1,
-            None => {}
-        }
-    }
     if on_face.len() < 3
         || off < min_off
         || (off as f32) < MERGED_OFF_FACE_SHARE * on_face.len() as f32
@@ -967,8 +976,10 @@ pub(crate) mod tests {
         for (x, y) in lower.pixels().filter(|&(x, _)| x >= 590) {
             disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
         }
+        let mask = union(lower, upper);
         let merged = Instance {
-            mask: union(lower, upper),
+            bbox: mask.bbox(),
+            mask,
             ..instances[1].clone()
         };
         let params = PlanParams {
