@@ -17,7 +17,7 @@ use crate::vision::angle::{self, AngleFailure, AngleParams, AngleScratch, EdgeAn
 use crate::vision::corners::{self, Corner, CornerError, GrayView, Harris, HarrisParams};
 use crate::vision::fuse::{
     DepthFlag, DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
-    HIGHER_INSIDE_SHARE,
+    HIGHER_INSIDE_SHARE, INVALID_DISPARITY,
 };
 use crate::vision::instance::{CubeClass, Instance, Mask};
 use crate::vision::layers::{classify_edge, layer_of};
@@ -154,7 +154,7 @@ pub struct Planner {
     /// `face_mask` before that cut.
     uncut_mask: Mask,
     /// The pixels with depth on the face of the instance being planned, and
-    /// their convex hull ([`merged_hull`]).
+    /// their convex hull ([`taken_in`]).
     on_face_px: Vec<[f64; 2]>,
     hull: Vec<[f64; 2]>,
     obstacles: Vec<Obstacle>,
@@ -280,7 +280,7 @@ impl Planner {
                 Some(f) => {
                     let on_face = &mut self.on_face_px;
                     on_face.clear();
-                    let mut off = 0;
+                    let (mut off, mut blind) = (0, 0);
                     self.face_mask.refill(inst.bbox, |u, v| {
                         if !inst.mask.contains(u, v) {
                             return false;
@@ -294,15 +294,30 @@ impl Planner {
                                 off += 1;
                                 false
                             }
-                            None => true,
+                            None => {
+                                blind += 1;
+                                true
+                            }
                         }
                     });
-                    let merged = merged_hull(
-                        off,
-                        self.params.fuse.min_valid_pixels,
-                        &mut self.on_face_px,
-                        &mut self.hull,
-                    );
+                    let min = self.params.fuse.min_valid_pixels;
+                    let on = self.on_face_px.len();
+                    let by_depths = taken_in(off, min, on);
+                    let merged = (by_depths || taken_in(blind, min, on))
+                        && on >= 3
+                        && {
+                            angle::convex_hull(&mut self.on_face_px, &mut self.hull);
+                            self.hull.len() >= 3
+                        }
+                        && (by_depths || {
+                            let unseen = seen_without_depth(
+                                &inst.mask,
+                                &self.hull,
+                                f.centre_disp16,
+                                disparity,
+                            );
+                            taken_in(unseen, min, on)
+                        });
                     if merged {
                         std::mem::swap(&mut self.face_mask, &mut self.uncut_mask);
                         let (uncut, hull) = (&self.uncut_mask, &self.hull);
@@ -619,7 +634,7 @@ fn between_layers(z_mm: f32, edge_mm: f32) -> bool {
 const MASK_BORDER_PX: u32 = 3;
 
 /// A mask with depths off its face in this share of the number on it has
-/// taken in a neighbour's face ([`merged_hull`]).
+/// taken in a neighbour's face ([`taken_in`]).
 const MERGED_OFF_FACE_SHARE: f32 = 0.2;
 
 /// How far outside the hull of a merged mask's on-face depths the face may
@@ -677,27 +692,52 @@ fn occluded_top(
 /// (which would take the pixels from the mask).
 const SEEN_OFF_FACE_SHARE: f32 = 0.01;
 
-/// Whether a mask with `off` depths off its face and `on_face` pixels with
-/// depth on it has taken in a neighbour's face: `off` at least
-/// [`MERGED_OFF_FACE_SHARE`] of the number on it, and at least `min_off`.
-/// Then `hull` is the convex hull of `on_face`, which is where the face's
-/// own outline lies: the mask's pixels without depth beyond it (a side
-/// face, the rest of the neighbour) are not the face, and their edges gave
-/// it the neighbour's angle.
-fn merged_hull(
-    off: usize,
-    min_off: usize,
-    on_face: &mut [[f64; 2]],
-    hull: &mut Vec<[f64; 2]>,
-) -> bool {
-    if on_face.len() < 3
-        || off < min_off
-        || (off as f32) < MERGED_OFF_FACE_SHARE * on_face.len() as f32
-    {
-        return false;
+/// Whether `n` pixels of a mask that are not its face, beside `on` pixels
+/// with depth on the face, mean that the mask has taken in a neighbour's
+/// face: at least [`MERGED_OFF_FACE_SHARE`] of `on`, and at least `min`.
+/// The face's own outline then lies within the convex hull of its on-face
+/// depths: the mask's pixels beyond it (a side face, the rest of the
+/// neighbour) are not the face, and their edges gave it the neighbour's
+/// angle.
+fn taken_in(n: usize, min: usize, on: usize) -> bool {
+    n >= min && n as f32 >= MERGED_OFF_FACE_SHARE * on as f32
+}
+
+/// The pixels of `mask` beyond [`HULL_MARGIN_PX`] of `hull` that have no
+/// depth, though the right camera would have seen them at the face's
+/// disparity `face_disp16`: nothing to their right on their row rises high
+/// enough to hide them (a surface `k` columns to the right hides a pixel
+/// at disparity `d` if its own disparity is at least `d + k`). They are
+/// not the face. A lower face that the segmenter joined to this one is
+/// such a surface: hidden from the right camera by the raised faces beside
+/// it, it has no depth at all, and so no depth off the face to count
+/// (seed 4 scene 47 of `bench plan`, docs/plan-bench.md session 22).
+fn seen_without_depth(
+    mask: &Mask,
+    hull: &[[f64; 2]],
+    face_disp16: u16,
+    disparity: &DisparityView<'_>,
+) -> usize {
+    let width = disparity.width() as u32;
+    let needed = i32::from(face_disp16) - 16 * MASK_BORDER_PX as i32;
+    let mut seen = 0;
+    for span in mask.spans() {
+        // The highest reach of a surface to the right of x: the largest
+        // disparity there, less 16 per column between.
+        let mut shadow = i32::MIN / 2;
+        for x in (span.x0..width).rev() {
+            let d = disparity.get(x, span.y).filter(|&d| d != INVALID_DISPARITY);
+            if x < span.x1
+                && d.is_none()
+                && shadow < needed
+                && !within_hull(hull, x, span.y, HULL_MARGIN_PX)
+            {
+                seen += 1;
+            }
+            shadow = shadow.max(d.map_or(i32::MIN / 2, i32::from)) - 16;
+        }
     }
-    angle::convex_hull(on_face, hull);
-    hull.len() >= 3
+    seen
 }
 
 /// Whether pixel `(u, v)` lies within `margin_px` of the convex polygon
@@ -800,7 +840,6 @@ pub(crate) mod tests {
     use super::*;
     use crate::vision::angle::tests::render;
     use crate::vision::fuse::tests::DownCamera;
-    use crate::vision::fuse::INVALID_DISPARITY;
     use crate::vision::instance::BBox;
 
     /// A scene of squares in a 1280 x 1024 view with their top-face heights:
@@ -998,6 +1037,80 @@ pub(crate) mod tests {
         let off = (centre[0] - truth[0]).hypot(centre[1] - truth[1]);
         assert!(off < 0.5, "{centre:?} against {truth:?}");
         assert_eq!(plan.choice.picked(), Some(row.no), "{:?}", row.status);
+    }
+
+    /// The same merge where the lower face has no depth at all, though
+    /// the right camera sees it (nothing to its right rises high enough to
+    /// hide it): there is no depth off the face to count, and the pixels
+    /// the right camera should have matched are what tells the merge. Cut,
+    /// the face is the top one's; uncut, its centre and angle took in the
+    /// lower face's.
+    #[test]
+    fn a_face_merged_with_a_lower_one_without_depth_is_cut_too() {
+        let cam = DownCamera::standard();
+        let squares = [
+            (590.0, 500.0, 48.0, 0.0, 10.0),
+            (625.0, 500.0, 42.0, 30.0, 20.0),
+        ];
+        let (image, mut disp, instances) = scene(&squares);
+        let (lower, upper) = (&instances[0].mask, &instances[1].mask);
+        for (x, y) in lower.pixels() {
+            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+        }
+        let mask = union(lower, upper);
+        let merged = Instance {
+            bbox: mask.bbox(),
+            mask,
+            ..instances[1].clone()
+        };
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        let plan = plan_of(&image, &disp, &[merged], params);
+        let row = &plan.rows[0];
+        assert_eq!(row.layer, Some(2));
+        let angle = row.angle_deg.expect("an angle");
+        assert!(angle::error_mod90(angle, 30.0) < 2.0, "{angle}");
+        let truth = cam
+            .point(625.0, 500.0, cam.disp16(20.0).round() as u16)
+            .unwrap();
+        let centre = row.face().unwrap().centre_mm;
+        let off = (centre[0] - truth[0]).hypot(centre[1] - truth[1]);
+        assert!(off < 0.5, "{centre:?} against {truth:?}");
+        assert_eq!(plan.choice.picked(), Some(row.no), "{:?}", row.status);
+    }
+
+    /// A face whose right part has no depth because a cube two layers
+    /// higher stands just right of it, and the right camera cannot see past
+    /// that cube: those pixels are hidden, not another surface, and the
+    /// face keeps its whole mask (the area it measures is the one it has
+    /// with every depth).
+    #[test]
+    fn a_face_half_hidden_from_the_right_camera_keeps_its_whole_mask() {
+        let cam = DownCamera::standard();
+        let squares = [
+            (600.0, 500.0, 48.0, 0.0, 10.0),
+            (660.0, 500.0, 40.0, 0.0, 30.0),
+        ];
+        let (image, mut disp, instances) = scene(&squares);
+        let params = PlanParams {
+            edges_mm: vec![10.0],
+            ..PlanParams::default()
+        };
+        let whole = plan_of(&image, &disp, &instances, params.clone());
+        let hidden_from = 640 - (cam.disp16(30.0) - cam.disp16(10.0)) as u32 / 16;
+        for (x, y) in instances[0]
+            .mask
+            .pixels()
+            .filter(|&(x, _)| x >= hidden_from)
+        {
+            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+        }
+        let plan = plan_of(&image, &disp, &instances, params);
+        let area = |plan: &Plan| plan.rows[0].visible.map(|v| v.mask_mm2);
+        assert!(area(&whole).is_some());
+        assert_eq!(area(&plan), area(&whole));
     }
 
     /// A mask the segmenter merged over two 10 mm faces side by side at
