@@ -721,7 +721,7 @@ fn face_runs((instances, faces): Faces<'_>, y: u32, out: &mut Vec<(u32, u32, u16
     for &(k, d) in faces {
         out.extend(instances[k].mask.row(y).iter().map(|s| (s.x0, s.x1, d)));
     }
-    out.sort_unstable_by(|a, b| b.0.cmp(&a.0));
+    out.sort_unstable_by_key(|run| std::cmp::Reverse(run.0));
 }
 
 /// An upper bound on the top of a workpiece without depth, from the
