@@ -305,6 +305,8 @@ pub struct SceneScore {
     /// tool model finds free among the true cubes
     /// ([`Evaluator::free_by_plan_geometry`]).
     pub free_by_plan_geometry: Option<u32>,
+    /// For a plan that chose nothing: its table, for `--verbose`.
+    pub no_pick_table: Option<String>,
 }
 
 impl SceneScore {
@@ -377,6 +379,7 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         no_pick: None,
         free_in_truth: None,
         free_by_plan_geometry: None,
+        no_pick_table: None,
     }
 }
 
@@ -397,6 +400,25 @@ fn plan_faces(plan: &Plan, covers: &[Option<u32>]) -> Vec<Found> {
             })
         })
         .collect()
+}
+
+/// The table of a plan that chose nothing, and which of its rows the free
+/// cubes of [`SceneScore`] are.
+fn no_pick_table(plan: &Plan, score: &SceneScore) -> String {
+    let mut text = table::table(plan);
+    let row_of = |id: Option<u32>| {
+        let m = score.matches.iter().find(|m| Some(m.truth.id) == id)?;
+        m.row.map(|r| plan.rows[r].no)
+    };
+    for (whose, id) in [
+        ("the twin's tool", score.free_in_truth),
+        ("the plan's model", score.free_by_plan_geometry),
+    ] {
+        if id.is_some() {
+            text += &format!("free by {whose}: cube {id:?}, row {:?}\n", row_of(id));
+        }
+    }
+    text
 }
 
 /// Index of the plan's chosen row.
@@ -706,6 +728,7 @@ impl Evaluator {
             chain.no_pick = Some(why);
             chain.free_in_truth = self.free_in_truth(world, &truth);
             chain.free_by_plan_geometry = self.free_by_plan_geometry(&pair.file.cubes, &truth);
+            chain.no_pick_table = Some(no_pick_table(plan, &chain));
         }
         let (w, h) = self.perception.size();
         let image =
@@ -1258,6 +1281,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<ExitCode> {
                         "  no pick ({why}); free at its true pose, by the twin's tool: {:?}, by the plan's model among the true cubes: {:?}",
                         result.chain.free_in_truth, result.chain.free_by_plan_geometry
                     );
+                    for line in result.chain.no_pick_table.iter().flat_map(|t| t.lines()) {
+                        println!("    {line}");
+                    }
                 }
                 let mut one = Summary::default();
                 one.add(&result.chain);
