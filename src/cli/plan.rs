@@ -307,6 +307,10 @@ pub struct SceneScore {
     pub free_by_plan_geometry: Option<u32>,
     /// For a plan that chose nothing: its table, for `--verbose`.
     pub no_pick_table: Option<String>,
+    /// Per row without depth that a target's half-occlusion gave a top
+    /// ([`Planner::occluded_tops`], once per target) and that shows a
+    /// cube's top face: that top and the cube's true one, mm.
+    pub hidden_tops: Vec<(f32, f32)>,
 }
 
 impl SceneScore {
@@ -380,6 +384,7 @@ fn match_faces(truth: &[TruthFace], found: &[Found], picked_row: Option<usize>) 
         free_in_truth: None,
         free_by_plan_geometry: None,
         no_pick_table: None,
+        hidden_tops: Vec::new(),
     }
 }
 
@@ -723,6 +728,14 @@ impl Evaluator {
             &pair.truth.top_face,
         );
         let mut chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
+        let tops = self.perception.planner().occluded_tops();
+        chain.hidden_tops = (tops.iter())
+            .filter_map(|&(row, top)| {
+                let id = covers.get(row).copied().flatten();
+                let cube = pair.file.cubes.iter().find(|c| Some(c.id) == id)?;
+                Some((top, cube.top_face_centre_mm[2] as f32))
+            })
+            .collect();
         chain.trial = self.try_pick(world);
         if let Choice::None(why) = plan.choice {
             chain.no_pick = Some(why);
@@ -878,6 +891,10 @@ pub struct Summary {
     /// by the twin's tool, and by the plan's tool model given the truth.
     pub no_pick_free_in_truth: usize,
     pub no_pick_free_by_plan_geometry: usize,
+    /// Rows without depth that a target's half-occlusion gave a top (once
+    /// per target), and by how much each top lies below its cube's true
+    /// one (mm, 0 if not).
+    pub hidden_top_shortfalls: Vec<f32>,
     pub times: Vec<Duration>,
     pub stages: Vec<StageTimes>,
 }
@@ -971,6 +988,11 @@ impl Summary {
         }
         self.no_pick_free_in_truth += usize::from(s.free_in_truth.is_some());
         self.no_pick_free_by_plan_geometry += usize::from(s.free_by_plan_geometry.is_some());
+        let shortfalls = s
+            .hidden_tops
+            .iter()
+            .map(|&(top, truth)| (truth - top).max(0.0));
+        self.hidden_top_shortfalls.extend(shortfalls);
         if let Some(why) = &s.no_pick {
             for (n, what) in why.reasons().into_iter().filter(|r| r.0 > 0) {
                 *self.no_pick_rows.entry(what).or_default() += n;
@@ -1117,6 +1139,17 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
         } else {
             rows.join(", ")
         }
+    );
+    // A top below the truth would let the tool into the cube: the
+    // half-occlusion rule assumes that a neighbour without depth in the
+    // target's shadow is hidden there, and flat; the twin says whether it
+    // was.
+    let short = &chain.hidden_top_shortfalls;
+    println!(
+        "rows without depth given a top by a target's half-occlusion (once per target): {}; below their cube's true top by more than 0.5 mm: {} (most by {:.2} mm)",
+        short.len(),
+        short.iter().filter(|&&s| s > 0.5).count(),
+        short.iter().copied().fold(0.0, f32::max)
     );
     let stage = |f: fn(&StageTimes) -> Duration| {
         let mut v: Vec<f32> = chain.stages.iter().map(|t| ms(f(t)) as f32).collect();
