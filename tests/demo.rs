@@ -1,7 +1,7 @@
 //! `pickcell demo` end to end: the twin's arm on a pty, its cameras on
 //! iceoryx2, the whole perception chain and the cell, on the 5 mm
-//! reference scene with either tool, on random heaps with the cup, and on
-//! a bin with a cube out of the arm's reach.
+//! reference scene with either tool, on random heaps with the cup and the
+//! jaws, and on a bin with a cube out of the arm's reach.
 
 use std::path::Path;
 use std::process::Command;
@@ -62,6 +62,20 @@ fn the_cup_empties_a_random_5mm_heap() {
     assert!(ok, "{summary:#}");
     assert_eq!(summary["final_state"], "Done");
     assert_eq!(summary["tray_count"], 8);
+    assert_eq!(summary["collisions"], 0);
+}
+
+/// The same ten-cube heap with the jaws. As it comes down, slivers of the
+/// lower layers left of the stack have no depth; the stack's own cubes
+/// hide them from the right camera, which bounds how high they reach, so
+/// they do not block the jaws at the stack's top and the bin is emptied.
+#[test]
+fn the_gripper_empties_a_random_10mm_heap() {
+    let out = tempfile::tempdir().unwrap();
+    let (ok, summary) = demo("gripper", Path::new(RANDOM_10MM), out.path());
+    assert!(ok, "{summary:#}");
+    assert_eq!(summary["final_state"], "Done");
+    assert_eq!(summary["tray_count"], 10);
     assert_eq!(summary["collisions"], 0);
 }
 

@@ -307,9 +307,9 @@ pub struct SceneScore {
     pub free_by_plan_geometry: Option<u32>,
     /// For a plan that chose nothing: its table, for `--verbose`.
     pub no_pick_table: Option<String>,
-    /// Per row without depth that a target's half-occlusion gave a top
-    /// ([`Planner::occluded_tops`], once per target) and that shows a
-    /// cube's top face: that top and the cube's true one, mm.
+    /// Per row without depth that a half-occlusion gave a top
+    /// ([`Planner::hidden_tops`]) and that shows a cube's top face: that
+    /// top and the cube's true one, mm.
     pub hidden_tops: Vec<(f32, f32)>,
 }
 
@@ -728,12 +728,11 @@ impl Evaluator {
             &pair.truth.top_face,
         );
         let mut chain = match_faces(&truth, &plan_faces(plan, &covers), picked_row(plan));
-        let tops = self.perception.planner().occluded_tops();
-        chain.hidden_tops = (tops.iter())
-            .filter_map(|&(row, top)| {
-                let id = covers.get(row).copied().flatten();
+        let tops = self.perception.planner().hidden_tops();
+        chain.hidden_tops = (tops.iter().zip(&covers))
+            .filter_map(|(&top, &id)| {
                 let cube = pair.file.cubes.iter().find(|c| Some(c.id) == id)?;
-                Some((top, cube.top_face_centre_mm[2] as f32))
+                Some((top?, cube.top_face_centre_mm[2] as f32))
             })
             .collect();
         chain.trial = self.try_pick(world);
@@ -891,9 +890,8 @@ pub struct Summary {
     /// by the twin's tool, and by the plan's tool model given the truth.
     pub no_pick_free_in_truth: usize,
     pub no_pick_free_by_plan_geometry: usize,
-    /// Rows without depth that a target's half-occlusion gave a top (once
-    /// per target), and by how much each top lies below its cube's true
-    /// one (mm, 0 if not).
+    /// Rows without depth that a half-occlusion gave a top, and by how
+    /// much each top lies below its cube's true one (mm, 0 if not).
     pub hidden_top_shortfalls: Vec<f32>,
     pub times: Vec<Duration>,
     pub stages: Vec<StageTimes>,
@@ -1140,13 +1138,12 @@ fn print_set(name: &str, chain: &Summary, ablation: &[Summary; 4]) {
             rows.join(", ")
         }
     );
-    // A top below the truth would let the tool into the cube: the
-    // half-occlusion rule assumes that a neighbour without depth in the
-    // target's shadow is hidden there, and flat; the twin says whether it
-    // was.
+    // A top below the truth could let the tool into the cube: the
+    // half-occlusion rule assumes that a row without depth in a shadow is
+    // hidden there, and flat; the twin says whether it was.
     let short = &chain.hidden_top_shortfalls;
     println!(
-        "rows without depth given a top by a target's half-occlusion (once per target): {}; below their cube's true top by more than 0.5 mm: {} (most by {:.2} mm)",
+        "rows without depth given a top by a half-occlusion: {}; below their cube's true top by more than 0.5 mm: {} (most by {:.2} mm)",
         short.len(),
         short.iter().filter(|&&s| s > 0.5).count(),
         short.iter().copied().fold(0.0, f32::max)

@@ -16,10 +16,10 @@ pub mod table;
 use crate::vision::angle::{self, AngleFailure, AngleParams, AngleScratch, EdgeAngle};
 use crate::vision::corners::{self, Corner, CornerError, GrayView, Harris, HarrisParams};
 use crate::vision::fuse::{
-    DepthFlag, DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser, PointMap,
-    HIGHER_INSIDE_SHARE, INVALID_DISPARITY,
+    inside_border, DepthFlag, DisparityView, FaceDepth, FuseError, FuseParams, FusedFace, Fuser,
+    PointMap, HIGHER_INSIDE_SHARE, INVALID_DISPARITY,
 };
-use crate::vision::instance::{CubeClass, Instance, Mask};
+use crate::vision::instance::{CubeClass, Instance, Mask, Span};
 use crate::vision::layers::{classify_edge, layer_of};
 use contacts::{
     ContactError, Contacts, Footprint, GripperParams, Obstacle, SuctionParams, Target, Thing,
@@ -158,9 +158,13 @@ pub struct Planner {
     on_face_px: Vec<[f64; 2]>,
     hull: Vec<[f64; 2]>,
     obstacles: Vec<Obstacle>,
-    /// Per target of the last plan, the rows without depth that its
-    /// half-occlusion gave a top ([`occluded_top`]), and that top.
-    occluded_tops: Vec<(usize, f32)>,
+    /// Per row without depth, the bound on its top from the half-occlusion
+    /// it lies in ([`hidden_top`]).
+    hidden_tops: Vec<Option<f32>>,
+    /// The rows with a fused face, and its disparity.
+    faces: Vec<(usize, u16)>,
+    /// One image row's runs of those faces ([`face_runs`]).
+    runs: Vec<(u32, u32, u16)>,
     spill: spill::SpillCheck,
     /// The rows whose depths are another's.
     spilled: Vec<(usize, spill::Spill)>,
@@ -187,7 +191,9 @@ impl Planner {
             on_face_px: Vec::new(),
             hull: Vec::new(),
             obstacles: Vec::new(),
-            occluded_tops: Vec::new(),
+            hidden_tops: Vec::new(),
+            faces: Vec::new(),
+            runs: Vec::new(),
             spilled: Vec::new(),
         })
     }
@@ -202,11 +208,11 @@ impl Planner {
         self.harris.size_for(width, height);
     }
 
-    /// The tops that targets' half-occlusions gave rows without depth in the
-    /// last plan, by row index ([`occluded_top`]; for the bench, which
-    /// checks them against the truth).
-    pub fn occluded_tops(&self) -> &[(usize, f32)] {
-        &self.occluded_tops
+    /// Per row of the last plan, the top that the half-occlusion it lies in
+    /// gave a row without depth ([`hidden_top`]; for the bench, which checks
+    /// them against the truth).
+    pub fn hidden_tops(&self) -> &[Option<f32>] {
+        &self.hidden_tops
     }
 
     /// The Harris candidates of the last frame, per instance (for the overlay).
@@ -428,7 +434,25 @@ impl Planner {
             row.visible = None;
             row.angle_deg = None;
         }
-        self.occluded_tops.clear();
+        self.faces.clear();
+        let faced = plan.rows.iter().enumerate();
+        self.faces
+            .extend(faced.filter_map(|(k, row)| Some((k, row.face()?.centre_disp16))));
+        self.hidden_tops.clear();
+        for (row, inst) in plan.rows.iter().zip(instances) {
+            let top = match row.face() {
+                Some(_) => None,
+                None => hidden_top(
+                    &inst.mask,
+                    (instances, &self.faces),
+                    &mut self.runs,
+                    self.params.fuse.border_margin_px,
+                    disparity,
+                    map,
+                ),
+            };
+            self.hidden_tops.push(top);
+        }
         for i in 0..plan.rows.len() {
             let contacts = self.contacts_of(i, &plan.rows, instances, disparity, map);
             plan.rows[i].contacts = contacts;
@@ -478,12 +502,14 @@ impl Planner {
             if j == i || piece {
                 continue;
             }
-            let hidden_top = match row.face() {
-                Some(_) => None,
-                None => occluded_top(&inst.mask, &instances[i].mask, face.centre_disp16, map),
-            };
-            self.occluded_tops.extend(hidden_top.map(|top| (j, top)));
-            obstacles(row, inst, hidden_top, face, map, &mut self.obstacles);
+            obstacles(
+                row,
+                inst,
+                self.hidden_tops[j],
+                face,
+                map,
+                &mut self.obstacles,
+            );
         }
         self.obstacles.extend(self.params.bin.walls());
         let target = |angle_deg| Target {
@@ -526,13 +552,13 @@ impl Planner {
 }
 
 /// Another row as obstacles for a target whose face is `target`, pushed
-/// onto `out`. A workpiece without a depth is placed
-/// by mapping its mask centroid at the target's disparity (neighbours are
-/// close in height, so the error in their relative position is small) and
-/// treated as of unknown height, so that it is in the way of anything near
-/// it, unless it lies in the target's half-occlusion: then `hidden_top`
-/// bounds it (see [`occluded_top`]). A workpiece of unknown angle is its circumscribed
-/// disc.
+/// onto `out`. A workpiece without a depth is placed by mapping its mask
+/// centroid at the target's disparity (neighbours are close in height, so
+/// the error in their relative position is small) and treated as of
+/// unknown height, so that it is in the way of anything near it, unless
+/// it lies in a taller surface's half-occlusion: then `hidden_top` bounds
+/// it (see [`hidden_top`]). A workpiece of unknown angle is its
+/// circumscribed disc.
 ///
 /// Besides its face, a row stands in the way wherever its mask is, up to the
 /// same top ([`mask_cover`]): a mask merged over two faces (#6) gets one
@@ -572,12 +598,11 @@ fn obstacles(
             else {
                 return;
             };
-            let top = hidden_top.unwrap_or(f32::INFINITY);
             let face = Obstacle {
                 what: Thing::Workpiece(row.no),
                 centre: [p[0], p[1]],
                 footprint,
-                z: [f32::NEG_INFINITY, top],
+                z: [f32::NEG_INFINITY, hidden_top.unwrap_or(f32::INFINITY)],
             };
             (face, target.centre_disp16)
         }
@@ -638,62 +663,135 @@ fn between_layers(z_mm: f32, edge_mm: f32) -> bool {
     (z_mm - layer_of(z_mm, edge_mm) as f32 * edge_mm).abs() > centre::ON_FACE_MM
 }
 
-/// Mask pixels this close to the target's mask may belong to the target
-/// (mask borders are drawn from a half-resolution grid).
+/// How far a mask's border may lie from the face's, px (masks are drawn
+/// from a half-resolution grid).
 const MASK_BORDER_PX: u32 = 3;
 
 /// A mask with depths off its face in this share of the number on it has
 /// taken in a neighbour's face ([`taken_in`]).
 const MERGED_OFF_FACE_SHARE: f32 = 0.2;
 
-/// How far outside the hull of a merged mask's on-face depths the face may
-/// reach, px: half the census window (4 px) at the cell's half-resolution
-/// matching. A face's depth runs that far past its border where the census
-/// window straddles it, and its own border pixels can lack depth for as
-/// far; within the hull's depths alone a face was found 1.5 mm off
-/// (docs/plan-bench.md, session 21).
-const HULL_MARGIN_PX: f64 = 8.0;
+/// How far a face's depths run past its border, and its own border pixels
+/// can lack depth, px: half the census window (4 px) at the cell's
+/// half-resolution matching.
+const BORDER_DEPTH_PX: u32 = 8;
 
-/// An upper bound on the height of a workpiece without depth that lies
-/// wholly in the target's half-occlusion, or `None`.
+/// How far outside the hull of a merged mask's on-face depths the face may
+/// reach, px: [`BORDER_DEPTH_PX`]. Within the hull's depths alone a face
+/// was found 1.5 mm off (docs/plan-bench.md, session 21).
+const HULL_MARGIN_PX: f64 = BORDER_DEPTH_PX as f64;
+
+/// Walks the pixels of `span` right to left, from the image's right edge,
+/// calling `visit(x, depth, shadow)` for each: its disparity (`None`
+/// without one), and the highest disparity a surface at `x` may have and
+/// still be hidden from the right camera by the surfaces to its right
+/// (`None` where nothing to its right has depth). The left image is the
+/// reference and the right camera sits to its right, so a surface `k`
+/// columns left of one at disparity `D` is hidden from it if its own
+/// disparity is at most `D - k`: the shadow is the largest disparity to
+/// the right less 16 (1/16 px) per column between.
 ///
-/// The left image is the reference and the right camera sits to its right,
-/// so a surface just left of a raised face is hidden from the right camera:
-/// a pixel `k` columns left of the face's first pixel on its row is hidden
-/// only if its surface's disparity is at most the face's minus `k`. A
-/// neighbour whose every run has the target's mask to its right within the
-/// target's disparity, and that stereo found no depth for, is such a
-/// hidden surface: it is lower than the face, by at least what its widest
-/// hidden run says (less [`MASK_BORDER_PX`] for the masks' borders). This is
-/// how the top face of a cube under a turned cube, peeking out on the left,
-/// stops blocking the cube on top.
-fn occluded_top(
-    neighbour: &Mask,
-    target: &Mask,
-    target_disp16: u16,
+/// `faces` are runs `(x0, x1, disparity)` of this row where a fused face
+/// lies, sorted right to left: where they lack depth (a face's border, a
+/// dark part), the face still rises there. Without them the shadow of a
+/// face whose border has no depth would start further right, and so
+/// lower, than the face.
+fn walk_shadow(
+    span: &Span,
+    disparity: &DisparityView<'_>,
+    faces: &[(u32, u32, u16)],
+    mut visit: impl FnMut(u32, Option<u16>, Option<i32>),
+) {
+    let mut shadow: Option<i32> = None;
+    let mut next = 0;
+    for x in (span.x0..disparity.width() as u32).rev() {
+        let d = disparity.get(x, span.y).filter(|&d| d != INVALID_DISPARITY);
+        if x < span.x1 {
+            visit(x, d, shadow);
+        }
+        while faces.get(next).is_some_and(|f| f.0 > x) {
+            next += 1;
+        }
+        let face = faces.get(next).filter(|f| f.1 > x).map(|f| i32::from(f.2));
+        shadow = shadow.max(d.map(i32::from)).max(face).map(|s| s - 16);
+    }
+}
+
+/// The fused faces of a frame: its instances, and which of them have a
+/// face at what disparity.
+type Faces<'a> = (&'a [Instance], &'a [(usize, u16)]);
+
+/// The runs of row `y` where the fused `faces` lie, right to left, into
+/// `out` (for [`walk_shadow`]).
+fn face_runs((instances, faces): Faces<'_>, y: u32, out: &mut Vec<(u32, u32, u16)>) {
+    out.clear();
+    for &(k, d) in faces {
+        out.extend(instances[k].mask.row(y).iter().map(|s| (s.x0, s.x1, d)));
+    }
+    out.sort_unstable_by_key(|run| std::cmp::Reverse(run.0));
+}
+
+/// An upper bound on the top of a workpiece without depth, from the
+/// half-occlusion it lies in, or `None`.
+///
+/// If every pixel of its `mask` that lacks depth is hidden from the right
+/// camera, which is why stereo found none, then its surface lies no higher
+/// than the lowest of their shadows ([`walk_shadow`], with the fused
+/// `faces`), plus [`BORDER_DEPTH_PX`] for what the faces' runs miss of
+/// their borders, or than the highest depth the mask has further inside
+/// than `margin_px` ([`crate::vision::fuse::FuseParams::border_margin_px`]). Where a pixel would be seen even at the stage (less
+/// [`MASK_BORDER_PX`] for the masks' borders), its depth is missing for
+/// another reason, and nothing bounds the workpiece. This is how the top
+/// face of a cube under a turned cube, peeking out on the left, stops
+/// blocking the cube on top, and the slivers of the lower layers left of a
+/// stack stop blocking the stack's top cube (docs/plan-bench.md, session
+/// 22).
+fn hidden_top(
+    mask: &Mask,
+    faces: Faces<'_>,
+    runs: &mut Vec<(u32, u32, u16)>,
+    margin_px: [u32; 2],
+    disparity: &DisparityView<'_>,
     map: &impl PointMap,
 ) -> Option<f32> {
-    let limit = u32::from(target_disp16 / 16);
-    let mut widest: Option<(u32, u32, u32)> = None;
-    for s in neighbour.spans() {
-        let right = target
-            .spans()
-            .iter()
-            .filter(|t| t.y == s.y && t.x0 >= s.x1)
-            .map(|t| t.x0)
-            .min()?;
-        let k = right - s.x0;
-        if k > limit {
-            return None;
-        }
-        if widest.is_none_or(|(w, _, _)| k > w) {
-            widest = Some((k, s.x0, s.y));
-        }
+    let mut lowest: Option<(i32, u32, u32)> = None;
+    let mut highest: Option<(u16, u32, u32)> = None;
+    let mut seen = false;
+    for span in mask.spans() {
+        face_runs(faces, span.y, runs);
+        walk_shadow(span, disparity, runs, |x, depth, shadow| {
+            match (depth, shadow) {
+                (Some(d), _) => {
+                    let inside = inside_border(mask, span, x, margin_px);
+                    if inside && highest.is_none_or(|(h, _, _)| d > h) {
+                        highest = Some((d, x, span.y));
+                    }
+                }
+                (None, None) => seen = true,
+                (None, Some(s)) => {
+                    if lowest.is_none_or(|(l, _, _)| s < l) {
+                        lowest = Some((s, x, span.y));
+                    }
+                }
+            }
+        });
     }
-    let (k, x, y) = widest?;
-    let drop16 = k.saturating_sub(MASK_BORDER_PX) * 16;
-    let disp16 = target_disp16.saturating_sub(u16::try_from(drop16).ok()?);
-    map.point(x as f32, y as f32, disp16).map(|p| p[2])
+    let (shadow, x, y) = lowest.filter(|_| !seen)?;
+    let z_at = |px: u32| {
+        let d = u16::try_from(shadow + 16 * px as i32).ok()?;
+        map.point(x as f32, y as f32, d).map(|p| p[2])
+    };
+    if z_at(MASK_BORDER_PX)? < 0.0 {
+        return None;
+    }
+    // What depths the mask has further inside than the border margin are
+    // seen where they are: the workpiece reaches at least as high. (At its
+    // border they can be a neighbour's, smeared over by the matcher.)
+    let seen_top = match highest {
+        Some((d, u, v)) => map.point(u as f32, v as f32, d)?[2],
+        None => f32::NEG_INFINITY,
+    };
+    Some(z_at(BORDER_DEPTH_PX)?.max(seen_top))
 }
 
 /// Share of the pixels within the cup's reach that may be off the face by
@@ -716,7 +814,8 @@ fn taken_in(n: usize, min: usize, on: usize) -> bool {
 /// depth, though the right camera would have seen them at the face's
 /// disparity `face_disp16`: nothing to their right on their row rises high
 /// enough to hide them (a surface `k` columns to the right hides a pixel
-/// at disparity `d` if its own disparity is at least `d + k`). They are
+/// at disparity `d` if its own disparity is at least `d + k`, less
+/// [`MASK_BORDER_PX`]; [`walk_shadow`]). They are
 /// not the face. A lower face that the segmenter joined to this one is
 /// such a surface: hidden from the right camera by the raised faces beside
 /// it, it has no depth at all, and so no depth off the face to count
@@ -727,24 +826,17 @@ fn seen_without_depth(
     face_disp16: u16,
     disparity: &DisparityView<'_>,
 ) -> usize {
-    let width = disparity.width() as u32;
     let needed = i32::from(face_disp16) - 16 * MASK_BORDER_PX as i32;
     let mut seen = 0;
     for span in mask.spans() {
-        // The highest reach of a surface to the right of x: the largest
-        // disparity there, less 16 per column between.
-        let mut shadow = i32::MIN / 2;
-        for x in (span.x0..width).rev() {
-            let d = disparity.get(x, span.y).filter(|&d| d != INVALID_DISPARITY);
-            if x < span.x1
-                && d.is_none()
-                && shadow < needed
+        walk_shadow(span, disparity, &[], |x, depth, shadow| {
+            if depth.is_none()
+                && shadow.is_none_or(|s| s < needed)
                 && !within_hull(hull, x, span.y, HULL_MARGIN_PX)
             {
                 seen += 1;
             }
-            shadow = shadow.max(d.map_or(i32::MIN / 2, i32::from)) - 16;
-        }
+        });
     }
     seen
 }
@@ -1208,6 +1300,51 @@ pub(crate) mod tests {
         assert!(plan.rows[0].face().is_none());
         assert_eq!(plan.rows[1].contacts.as_ref().unwrap().to_string(), "no");
         assert_eq!(plan.choice.picked(), Some(1));
+    }
+
+    /// A lower face without depth, peeking out left of a stack that hides
+    /// it from the right camera, beside a target that is not that stack:
+    /// the stack's shadow bounds its height, below the target's jaws.
+    #[test]
+    fn a_face_without_depth_in_a_neighbours_half_occlusion_does_not_block() {
+        let squares = [
+            (608.0, 500.0, 40.0, 0.0, 10.0),
+            (640.0, 500.0, 40.0, 0.0, 30.0),
+            (608.0, 450.0, 40.0, 0.0, 30.0),
+        ];
+        let plan = run_without_depth(&squares, 0);
+        assert!(plan.rows[0].face().is_none());
+        assert_eq!(plan.rows[2].contacts.as_ref().unwrap().to_string(), "no");
+    }
+
+    /// The bound from a half-occlusion holds where the occluder's own
+    /// border has no depth: its face still rises there.
+    #[test]
+    fn a_half_occlusion_bounds_from_the_occluders_face_not_its_depths() {
+        let cam = DownCamera::standard();
+        let squares = [
+            (608.0, 500.0, 40.0, 0.0, 10.0),
+            (640.0, 500.0, 40.0, 0.0, 30.0),
+        ];
+        let (_, mut disp, instances) = scene(&squares);
+        for inst in &instances {
+            for (x, y) in inst.mask.pixels().filter(|&(x, _)| x < 640) {
+                disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
+            }
+        }
+        let view = DisparityView::new(1280, 1024, &disp).unwrap();
+        let faces = [(1, cam.disp16(30.0).round() as u16)];
+        let mut runs = Vec::new();
+        let top = hidden_top(
+            &instances[0].mask,
+            (&instances, &faces),
+            &mut runs,
+            [0, 0],
+            &view,
+            &cam,
+        );
+        let top = top.expect("a bound");
+        assert!((10.0..20.0).contains(&top), "{top}");
     }
 
     #[test]

@@ -303,7 +303,7 @@ fn count_within(
 /// Whether pixel `x` of `span` (a run of `mask`) lies further inside the
 /// mask than `[mx, my]`: along its row from both ends of the run, and along
 /// its column (the mask holds the pixels `my` above and below).
-fn inside_border(mask: &Mask, span: &Span, x: u32, [mx, my]: [u32; 2]) -> bool {
+pub(crate) fn inside_border(mask: &Mask, span: &Span, x: u32, [mx, my]: [u32; 2]) -> bool {
     let v = span.y;
     (x - span.x0).min(span.x1 - 1 - x) >= mx
         && (my == 0 || v >= my && mask.contains(x, v - my) && mask.contains(x, v + my))

@@ -129,6 +129,13 @@ impl Mask {
             .flat_map(|s| (s.x0..s.x1).map(move |x| (x, s.y)))
     }
 
+    /// The runs on row `y`, left to right.
+    pub fn row(&self, y: u32) -> &[Span] {
+        let start = self.spans.partition_point(|s| s.y < y);
+        let end = self.spans.partition_point(|s| s.y <= y);
+        &self.spans[start..end]
+    }
+
     /// Whether pixel `(x, y)` is in the mask (binary search over the runs).
     pub fn contains(&self, x: u32, y: u32) -> bool {
         let i = self.spans.partition_point(|s| (s.y, s.x1) <= (y, x));
