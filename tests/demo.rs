@@ -28,14 +28,21 @@ fn demo(tool: &str, scene: &Path, out: &Path) -> (bool, serde_json::Value) {
     (status.success(), serde_json::from_str(&summary).unwrap())
 }
 
-#[test]
-fn the_cup_empties_the_5mm_reference_bin() {
+/// Runs the demo and checks that `tool` emptied the bin of `scene`'s
+/// `count` cubes without a collision; returns the summary.
+fn assert_empties(tool: &str, scene: &str, count: u32) -> serde_json::Value {
     let out = tempfile::tempdir().unwrap();
-    let (ok, summary) = demo("suction-cup", Path::new(REF_5MM), out.path());
+    let (ok, summary) = demo(tool, Path::new(scene), out.path());
     assert!(ok, "{summary:#}");
     assert_eq!(summary["final_state"], "Done");
-    assert_eq!(summary["tray_count"], 5);
+    assert_eq!(summary["tray_count"], count);
     assert_eq!(summary["collisions"], 0);
+    summary
+}
+
+#[test]
+fn the_cup_empties_the_5mm_reference_bin() {
+    let summary = assert_empties("suction-cup", REF_5MM, 5);
     assert_eq!(summary["perception"]["layer_accuracy_percent"], 100.0);
 }
 
@@ -44,12 +51,7 @@ fn the_cup_empties_the_5mm_reference_bin() {
 /// whole face it sees within its reach, so the bin is emptied.
 #[test]
 fn the_cup_empties_a_random_10mm_heap() {
-    let out = tempfile::tempdir().unwrap();
-    let (ok, summary) = demo("suction-cup", Path::new(RANDOM_10MM), out.path());
-    assert!(ok, "{summary:#}");
-    assert_eq!(summary["final_state"], "Done");
-    assert_eq!(summary["tray_count"], 10);
-    assert_eq!(summary["collisions"], 0);
+    assert_empties("suction-cup", RANDOM_10MM, 10);
 }
 
 /// The top cube of this heap shares one mask with a lower face and its own
@@ -57,12 +59,7 @@ fn the_cup_empties_a_random_10mm_heap() {
 /// depths, and the cup takes it and then the rest.
 #[test]
 fn the_cup_empties_a_random_5mm_heap() {
-    let out = tempfile::tempdir().unwrap();
-    let (ok, summary) = demo("suction-cup", Path::new(RANDOM_5MM), out.path());
-    assert!(ok, "{summary:#}");
-    assert_eq!(summary["final_state"], "Done");
-    assert_eq!(summary["tray_count"], 8);
-    assert_eq!(summary["collisions"], 0);
+    assert_empties("suction-cup", RANDOM_5MM, 8);
 }
 
 /// The same ten-cube heap with the jaws. As it comes down, slivers of the
@@ -71,12 +68,7 @@ fn the_cup_empties_a_random_5mm_heap() {
 /// they do not block the jaws at the stack's top and the bin is emptied.
 #[test]
 fn the_gripper_empties_a_random_10mm_heap() {
-    let out = tempfile::tempdir().unwrap();
-    let (ok, summary) = demo("gripper", Path::new(RANDOM_10MM), out.path());
-    assert!(ok, "{summary:#}");
-    assert_eq!(summary["final_state"], "Done");
-    assert_eq!(summary["tray_count"], 10);
-    assert_eq!(summary["collisions"], 0);
+    assert_empties("gripper", RANDOM_10MM, 10);
 }
 
 /// The three 5 mm cubes of layer 1 stand about 1 to 3 mm apart, too close

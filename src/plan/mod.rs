@@ -1106,38 +1106,7 @@ pub(crate) mod tests {
     /// part's edges and extent are taken for the face's.
     #[test]
     fn a_face_merged_with_the_one_below_is_cut_to_its_own_depths() {
-        let cam = DownCamera::standard();
-        let squares = [
-            (600.0, 500.0, 48.0, 0.0, 10.0),
-            (625.0, 500.0, 42.0, 30.0, 20.0),
-        ];
-        let (image, mut disp, instances) = scene(&squares);
-        let (lower, upper) = (&instances[0].mask, &instances[1].mask);
-        for (x, y) in lower.pixels().filter(|&(x, _)| x >= 590) {
-            disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
-        }
-        let mask = union(lower, upper);
-        let merged = Instance {
-            bbox: mask.bbox(),
-            mask,
-            ..instances[1].clone()
-        };
-        let params = PlanParams {
-            edges_mm: vec![10.0],
-            ..PlanParams::default()
-        };
-        let plan = plan_of(&image, &disp, &[merged], params);
-        let row = &plan.rows[0];
-        assert_eq!(row.layer, Some(2));
-        let angle = row.angle_deg.expect("an angle");
-        assert!(angle::error_mod90(angle, 30.0) < 2.0, "{angle}");
-        let truth = cam
-            .point(625.0, 500.0, cam.disp16(20.0).round() as u16)
-            .unwrap();
-        let centre = row.face().unwrap().centre_mm;
-        let off = (centre[0] - truth[0]).hypot(centre[1] - truth[1]);
-        assert!(off < 0.5, "{centre:?} against {truth:?}");
-        assert_eq!(plan.choice.picked(), Some(row.no), "{:?}", row.status);
+        assert_merged_top_face_is_picked(600.0, |x| x >= 590);
     }
 
     /// The same merge where the lower face has no depth at all, though
@@ -1148,14 +1117,22 @@ pub(crate) mod tests {
     /// lower face's.
     #[test]
     fn a_face_merged_with_a_lower_one_without_depth_is_cut_too() {
+        assert_merged_top_face_is_picked(590.0, |_| true);
+    }
+
+    /// One mask over a 10 mm face at 20 mm turned 30 deg (at u = 625) and
+    /// the face at 10 mm it lies on (at `lower_u`), whose pixels in columns
+    /// where `blind` holds have no depth: the plan must give the row the
+    /// top face's layer, angle and centre, and pick it.
+    fn assert_merged_top_face_is_picked(lower_u: f32, blind: impl Fn(u32) -> bool) {
         let cam = DownCamera::standard();
         let squares = [
-            (590.0, 500.0, 48.0, 0.0, 10.0),
+            (lower_u, 500.0, 48.0, 0.0, 10.0),
             (625.0, 500.0, 42.0, 30.0, 20.0),
         ];
         let (image, mut disp, instances) = scene(&squares);
         let (lower, upper) = (&instances[0].mask, &instances[1].mask);
-        for (x, y) in lower.pixels() {
+        for (x, y) in lower.pixels().filter(|&(x, _)| blind(x)) {
             disp[y as usize * 1280 + x as usize] = INVALID_DISPARITY;
         }
         let mask = union(lower, upper);
