@@ -739,13 +739,18 @@ fn face_runs((instances, faces): Faces<'_>, y: u32, out: &mut Vec<(u32, u32, u16
 /// than the lowest of their shadows ([`walk_shadow`], with the fused
 /// `faces`), plus [`BORDER_DEPTH_PX`] for what the faces' runs miss of
 /// their borders, or than the highest depth the mask has further inside
-/// than `margin_px` ([`crate::vision::fuse::FuseParams::border_margin_px`]). Where a pixel would be seen even at the stage (less
-/// [`MASK_BORDER_PX`] for the masks' borders), its depth is missing for
-/// another reason, and nothing bounds the workpiece. This is how the top
-/// face of a cube under a turned cube, peeking out on the left, stops
-/// blocking the cube on top, and the slivers of the lower layers left of a
-/// stack stop blocking the stack's top cube (docs/plan-bench.md, session
-/// 22).
+/// than `margin_px` ([`crate::vision::fuse::FuseParams::border_margin_px`]).
+/// Where a pixel would be seen even at the stage (less [`MASK_BORDER_PX`]
+/// for the masks' borders), its depth is missing for another reason, and
+/// nothing bounds the workpiece. This is how the top face of a cube under
+/// a turned cube, peeking out on the left, stops blocking the cube on top,
+/// and the slivers of the lower layers left of a stack stop blocking the
+/// stack's top cube (docs/plan-bench.md, session 22).
+///
+/// The lowest shadow holds for one flat face whose pixels without depth
+/// are hidden. A thin plain sliver that stereo missed, or a mask over
+/// slivers of two layers, breaks that: `bench plan` checks these tops
+/// against the truth, and about one in six falls more than 0.5 mm short.
 fn hidden_top(
     mask: &Mask,
     faces: Faces<'_>,
