@@ -28,7 +28,7 @@ use simd::Backend;
 /// Why a matcher could not be set up or run.
 #[derive(Debug, thiserror::Error)]
 pub enum StereoError {
-    #[error("disparity band [{dmin}, {dmax}) is empty or too wide (at most 4000 px)")]
+    #[error("disparity band [{dmin}, {dmax}) is empty or reaches past {MAX_DISPARITY_PX} px")]
     BadBand { dmin: u16, dmax: u16 },
     #[error("region of interest x {x0}..{x1}, y {y0}..{y1} is empty inside a {width}x{height} image with band [{dmin}, {dmax})")]
     EmptyRoi {
@@ -54,6 +54,11 @@ pub enum StereoError {
     #[error("backend {0:?} is not supported by this CPU")]
     Unsupported(Backend),
 }
+
+/// The largest `dmax`: the output in 1/16 px must stay below
+/// [`INVALID_DISPARITY`]. (The check was on the band's width alone, which
+/// let a band such as [1000, 4500) wrap its disparities around `u16`.)
+pub const MAX_DISPARITY_PX: u16 = 4000;
 
 /// The searched disparity range `[dmin, dmax)` in whole pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -291,7 +296,7 @@ impl StereoMatcher {
         params: StereoParams,
         backend: Backend,
     ) -> Result<Self, StereoError> {
-        if band.dmin >= band.dmax || band.dmax - band.dmin > 4000 {
+        if band.dmin >= band.dmax || band.dmax > MAX_DISPARITY_PX {
             return Err(StereoError::BadBand {
                 dmin: band.dmin,
                 dmax: band.dmax,

@@ -215,6 +215,15 @@ fn bad_sizes_and_bands_are_named() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("[20, 20)"), "{err}");
+    // Narrow, but far enough out that 1/16 px would not fit in u16.
+    let far = Band {
+        dmin: 4000,
+        dmax: 4010,
+    };
+    let err = StereoMatcher::new(8192, 4, far, Roi::full(8192, 4), StereoParams::default())
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("past 4000 px"), "{err}");
     let error_with = |params| {
         let band = Band { dmin: 2, dmax: 18 };
         match StereoMatcher::new(64, 32, band, Roi::full(64, 32), params) {
