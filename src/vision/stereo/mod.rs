@@ -55,10 +55,10 @@ pub enum StereoError {
     Unsupported(Backend),
 }
 
-/// The largest `dmax`: the output in 1/16 px must stay below
-/// [`INVALID_DISPARITY`]. (The check was on the band's width alone, which
-/// let a band such as [1000, 4500) wrap its disparities around `u16`.)
-pub const MAX_DISPARITY_PX: u16 = 4000;
+/// The largest `dmax`: the output in 1/16 px must fit in `u16` below
+/// [`INVALID_DISPARITY`] (4000 x 16 = 64 000). A bound on the band's width
+/// alone would let a narrow band far out wrap its disparities around.
+const MAX_DISPARITY_PX: u16 = 4000;
 
 /// The searched disparity range `[dmin, dmax)` in whole pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
