@@ -215,10 +215,11 @@ fn bad_sizes_and_bands_are_named() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("[20, 20)"), "{err}");
-    // Narrow, but far enough out that 1/16 px would not fit in u16.
+    // Narrow, but far enough out that 1/16 px would not fit in u16
+    // (4099 x 16 = 65 584).
     let far = Band {
-        dmin: 4000,
-        dmax: 4010,
+        dmin: 4090,
+        dmax: 4100,
     };
     let err = StereoMatcher::new(8192, 4, far, Roi::full(8192, 4), StereoParams::default())
         .err()
