@@ -448,6 +448,11 @@ const LARGE_FACE_PX: u32 = 1000;
 /// out as no pick candidate.
 const VISIBLE_SHARE: f64 = 0.25;
 
+/// A top face showing at least this share of itself is whole but for a
+/// neighbour's edge or shadow: the faces the plan can pick, whose cube
+/// nothing lies on. Recall over them is what the cell's throughput rests on.
+const WHOLE_SHARE: f64 = 0.9;
+
 #[derive(Default)]
 struct Report {
     criterion: &'static str,
@@ -460,6 +465,8 @@ struct Report {
     found_large: usize,
     truths_visible: usize,
     found_visible: usize,
+    truths_whole: usize,
+    found_whole: usize,
     defect_5mm: usize,
     found_defect_5mm: usize,
     predictions: usize,
@@ -494,6 +501,13 @@ impl Report {
             pct(self.found_visible, self.truths_visible),
             self.found_visible,
             self.truths_visible
+        );
+        println!(
+            "  recall, >= {:.0} % visible  {:6.2} % ({} / {})",
+            WHOLE_SHARE * 100.0,
+            pct(self.found_whole, self.truths_whole),
+            self.found_whole,
+            self.truths_whole
         );
         println!(
             "  recall 5 mm              {:6.2} % ({} / {})",
@@ -631,6 +645,7 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
                 .visible_share
                 .unwrap_or(f64::from(face.area) / f64::from(largest.max(1)));
             let visible = share >= VISIBLE_SHARE;
+            let whole = share >= WHOLE_SHARE;
             let best = (1..=n_pred)
                 .map(|id| {
                     let inter = face.overlap[id];
@@ -657,12 +672,14 @@ fn evaluate(args: &BenchArgs, dir: &Path, config: SegmentConfig) -> anyhow::Resu
             report.truths_5mm += usize::from(face.small);
             report.truths_large += usize::from(face.area >= LARGE_FACE_PX);
             report.truths_visible += usize::from(visible);
+            report.truths_whole += usize::from(whole);
             report.defect_5mm += usize::from(face.small && face.defect);
             if let Some((id, iou)) = found {
                 report.found += 1;
                 report.found_5mm += usize::from(face.small);
                 report.found_large += usize::from(face.area >= LARGE_FACE_PX);
                 report.found_visible += usize::from(visible);
+                report.found_whole += usize::from(whole);
                 report.found_defect_5mm += usize::from(face.small && face.defect);
                 report.iou_sum += iou;
                 pred_matched[id] = true;
