@@ -483,50 +483,30 @@ impl Report {
             "{} images, {} truth faces; found = {}",
             self.images, self.truths, self.criterion
         );
-        println!(
-            "  recall                   {:6.2} % ({} / {})",
-            pct(self.found, self.truths),
-            self.found,
-            self.truths
-        );
-        println!(
-            "  recall, faces >= {LARGE_FACE_PX} px {:6.2} % ({} / {})",
-            pct(self.found_large, self.truths_large),
+        // One line per rate: its label, the share, and the counts behind it.
+        let rate = |label: &str, a: usize, b: usize| {
+            println!("  {label:<25}{:6.2} % ({a} / {b})", pct(a, b));
+        };
+        let visible = |share: f64| format!("recall, >= {:.0} % visible", share * 100.0);
+        rate("recall", self.found, self.truths);
+        rate(
+            &format!("recall, faces >= {LARGE_FACE_PX} px"),
             self.found_large,
-            self.truths_large
+            self.truths_large,
         );
-        println!(
-            "  recall, >= {:.0} % visible  {:6.2} % ({} / {})",
-            VISIBLE_SHARE * 100.0,
-            pct(self.found_visible, self.truths_visible),
+        rate(
+            &visible(VISIBLE_SHARE),
             self.found_visible,
-            self.truths_visible
+            self.truths_visible,
         );
-        println!(
-            "  recall, >= {:.0} % visible  {:6.2} % ({} / {})",
-            WHOLE_SHARE * 100.0,
-            pct(self.found_whole, self.truths_whole),
-            self.found_whole,
-            self.truths_whole
-        );
-        println!(
-            "  recall 5 mm              {:6.2} % ({} / {})",
-            pct(self.found_5mm, self.truths_5mm),
-            self.found_5mm,
-            self.truths_5mm
-        );
-        println!(
-            "  recall 5 mm with defect  {:6.2} % ({} / {})",
-            pct(self.found_defect_5mm, self.defect_5mm),
+        rate(&visible(WHOLE_SHARE), self.found_whole, self.truths_whole);
+        rate("recall 5 mm", self.found_5mm, self.truths_5mm);
+        rate(
+            "recall 5 mm with defect",
             self.found_defect_5mm,
-            self.defect_5mm
+            self.defect_5mm,
         );
-        println!(
-            "  precision                {:6.2} % ({} / {})",
-            pct(self.true_positives, self.predictions),
-            self.true_positives,
-            self.predictions
-        );
+        rate("precision", self.true_positives, self.predictions);
         println!(
             "  mean mask IoU (found)    {:6.3}",
             self.iou_sum / self.found.max(1) as f64
